@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.25)
+project(qshape VERSION 0.1.0 LANGUAGES C CXX)
+
+option(QSHAPE_TESTS "Build the GoogleTest suite" ON)
+option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
+option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)" ON)
+option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(CLI11 REQUIRED)
+
+# Flags shared by every target of ours, set per target (never globally).
+add_library(qshape_flags INTERFACE)
+target_compile_options(qshape_flags INTERFACE -Wall -Wextra -Wpedantic)
+if(QSHAPE_NATIVE)
+  target_compile_options(qshape_flags INTERFACE -march=native)
+endif()
+if(QSHAPE_SANITIZE)
+  target_compile_options(qshape_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
+endif()
+
+# Each kernels/*.cpp file is one translation unit; the reference twins
+# (kernels/*_reference.cpp) must replay Gymnasium bit for bit, so they get no
+# fused multiply-add contraction and no builtin folding of pow(x, 2.0) into x*x.
+file(GLOB QSHAPE_KERNEL_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*.cpp)
+file(GLOB QSHAPE_REFERENCE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*_reference.cpp)
+file(GLOB QSHAPE_LIBRARY_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/lib/*.cpp)
+set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
+  COMPILE_OPTIONS "-ffp-contract=off;-fno-builtin")
+
+add_library(qshape ${QSHAPE_LIBRARY_SOURCES} ${QSHAPE_KERNEL_SOURCES})
+add_library(qshape::qshape ALIAS qshape)
+target_include_directories(qshape
+  PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  PRIVATE ${PROJECT_SOURCE_DIR}/kernels)
+target_link_libraries(qshape
+  PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES}
+  PRIVATE qshape_flags)
+target_include_directories(qshape PUBLIC ${HDF5_C_INCLUDE_DIRS})
+target_compile_definitions(qshape PUBLIC QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+
+file(GLOB QSHAPE_CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/cli/*.cpp)
+add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
+set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
+target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
+target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench)
+
+if(QSHAPE_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(QSHAPE_BENCH)
+  add_subdirectory(bench)
+endif()

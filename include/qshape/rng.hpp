@@ -1,0 +1,81 @@
+// Counter-based random streams.
+//
+// Every consumer of randomness (an environment's resets, an agent's sampling,
+// a benchmark's random policy) owns a stream identified by a 64-bit key and
+// draws value number `counter` as a pure function of (key, counter). Nothing
+// depends on the order in which streams are advanced, so results are the same
+// whatever the thread count or the batch split.
+//
+// The generator is SplitMix64 used as a counter-based generator: draw c of
+// stream k is mix64(k + (c + 1) * golden). Its finaliser is a bijection with
+// full avalanche; consecutive counters of one stream are SplitMix64's own
+// sequence, which passes BigCrush. Keys are themselves mixed from (seed,
+// stream index), so two streams are far-apart windows of one period-2^64
+// sequence.
+#pragma once
+
+#include <cstdint>
+
+namespace qshape {
+
+inline constexpr std::uint64_t kGoldenGamma = 0x9E3779B97F4A7C15ULL;
+
+// SplitMix64 finaliser (Stafford's Mix13): a bijection on 64-bit words.
+constexpr std::uint64_t mix64(std::uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+// Key of stream `index` under `seed` (for example env index i of a batch).
+// `domain` separates unrelated users of the same (seed, index), e.g. an
+// environment's reset stream and the agent's sampling stream.
+constexpr std::uint64_t stream_key(std::uint64_t seed, std::uint64_t index,
+                                   std::uint64_t domain = 0) {
+  return mix64(mix64(seed ^ (domain * 0xD1B54A32D192ED03ULL)) + mix64(index + kGoldenGamma));
+}
+
+// Draw number `counter` of stream `key`: 64 uniformly distributed bits.
+constexpr std::uint64_t random_bits(std::uint64_t key, std::uint64_t counter) {
+  return mix64(key + (counter + 1) * kGoldenGamma);
+}
+
+// Uniform double in [0, 1) from the top 53 bits.
+constexpr double bits_to_unit_double(std::uint64_t bits) {
+  return static_cast<double>(bits >> 11) * 0x1.0p-53;
+}
+
+// Uniform float in [0, 1) from the top 24 bits.
+constexpr float bits_to_unit_float(std::uint64_t bits) {
+  return static_cast<float>(bits >> 40) * 0x1.0p-24f;
+}
+
+// Uniform double in [low, high).
+constexpr double uniform(std::uint64_t key, std::uint64_t counter, double low, double high) {
+  return low + (high - low) * bits_to_unit_double(random_bits(key, counter));
+}
+
+// A stream with its own position, for sequential users (an agent, a buffer).
+class RandomStream {
+ public:
+  explicit RandomStream(std::uint64_t key, std::uint64_t counter = 0) : key_(key), counter_(counter) {}
+  std::uint64_t next_bits() { return random_bits(key_, counter_++); }
+  double next_unit() { return bits_to_unit_double(next_bits()); }
+  double next_uniform(double low, double high) { return low + (high - low) * next_unit(); }
+  // Uniform integer in [0, n) (Lemire's multiply-shift; bias below 2^-32 for n < 2^32).
+  std::uint64_t next_below(std::uint64_t n) {
+    __extension__ using Wide = unsigned __int128;
+    return static_cast<std::uint64_t>((static_cast<Wide>(next_bits()) * n) >> 64);
+  }
+  // Standard normal (Box-Muller, one value per two draws; no cached spare, so
+  // the stream position alone is the full state).
+  double next_normal();
+  std::uint64_t key() const { return key_; }
+  std::uint64_t counter() const { return counter_; }
+
+ private:
+  std::uint64_t key_;
+  std::uint64_t counter_;
+};
+
+}  // namespace qshape

@@ -1,0 +1,23 @@
+// qshape: batched simulation and training for transfer RL across action spaces.
+#include <exception>
+#include <iostream>
+
+#include "commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"qshape: batched simulation and training for transfer RL across action spaces"};
+  app.require_subcommand(1);
+  qshape::cli::add_verify_golden_command(app);
+  qshape::cli::add_bench_command(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const qshape::cli::ExitCode& e) {
+    return e.code;
+  } catch (const std::exception& e) {
+    std::cerr << "qshape: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
