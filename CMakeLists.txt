@@ -17,6 +17,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(CLI11 REQUIRED)
+find_package(tomlplusplus 3 REQUIRED)
 
 # Flags shared by every target of ours, set per target (never globally).
 add_library(qshape_flags INTERFACE)
@@ -45,9 +46,13 @@ target_include_directories(qshape
   PRIVATE ${PROJECT_SOURCE_DIR}/kernels)
 target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES}
-  PRIVATE qshape_flags)
+  PRIVATE qshape_flags tomlplusplus::tomlplusplus)
 target_include_directories(qshape PUBLIC ${HDF5_C_INCLUDE_DIRS})
-target_compile_definitions(qshape PUBLIC QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+target_compile_definitions(qshape PUBLIC QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  # One training run is single-threaded and deterministic; parallelism comes
+  # from running many runs at once. Without this, Eigen would split its GEMMs
+  # over OpenMP threads (we link OpenMP for the environment batches).
+  EIGEN_DONT_PARALLELIZE)
 
 file(GLOB QSHAPE_CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/cli/*.cpp)
 add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})

@@ -14,5 +14,7 @@ struct ExitCode {
 
 void add_verify_golden_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
+void add_train_command(CLI::App& app);
+void add_eval_command(CLI::App& app);
 
 }  // namespace qshape::cli

@@ -9,6 +9,8 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   qshape::cli::add_verify_golden_command(app);
   qshape::cli::add_bench_command(app);
+  qshape::cli::add_train_command(app);
+  qshape::cli::add_eval_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

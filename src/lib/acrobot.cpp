@@ -1,5 +1,6 @@
 #include "qshape/acrobot.hpp"
 
+#include <atomic>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -81,13 +82,27 @@ void AcrobotBatch<Real>::step(const std::int32_t* actions) {
   const Real* table = torque_table_.data();
   // An unsigned compare catches negative indices too; look-ups are clamped so
   // that a bad index never reads outside the table before we report it.
-  bool all_valid = true;
-  for (std::size_t i = 0; i < n_; ++i) {
-    const auto a = static_cast<std::uint32_t>(actions[i]);
-    all_valid &= a < num_actions;
-    torque_[i] = table[a < num_actions ? a : 0];
-  }
-  if (!all_valid) {
+  // The look-up runs over the same chunks and threads as the step below, so
+  // each thread steps torques already in its cache; within a chunk it is one
+  // vectorised pass with an integer OR reduction for the check.
+  std::atomic<bool> invalid{false};
+  Real* torque_out = torque_.data();
+  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+    // Local base pointers: through the closure GCC would gather.
+    const std::int32_t* index = actions;
+    const Real* lookup = table;
+    Real* out = torque_out;
+    unsigned bad_chunk = 0;
+#pragma omp simd reduction(| : bad_chunk)
+    for (std::size_t i = begin; i < end; ++i) {
+      const auto a = static_cast<std::uint32_t>(index[i]);
+      const bool bad = a >= num_actions;
+      bad_chunk |= bad;
+      out[i] = lookup[bad ? 0 : a];
+    }
+    if (bad_chunk) invalid.store(true, std::memory_order_relaxed);
+  });
+  if (invalid.load(std::memory_order_relaxed)) {
     for (std::size_t i = 0; i < n_; ++i)
       if (static_cast<std::uint32_t>(actions[i]) >= num_actions)
         throw std::out_of_range("acrobot: action " + std::to_string(actions[i]) + " of env " + std::to_string(i) +

@@ -1,5 +1,6 @@
 #include "qshape/pendulum.hpp"
 
+#include <atomic>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -71,10 +72,19 @@ void PendulumBatch<Real>::set_state(std::size_t i, double th_value, double thdot
 
 template <class Real>
 void PendulumBatch<Real>::step(const Real* actions) {
-  // A NaN or infinite action would silently poison the state: refuse it.
-  bool all_finite = true;
-  for (std::size_t i = 0; i < n_; ++i) all_finite &= std::abs(actions[i]) <= std::numeric_limits<Real>::max();
-  if (!all_finite) {
+  // A NaN or infinite action would silently poison the state: refuse it. The
+  // check runs over the same chunks and threads as the step below, so each
+  // thread steps actions already in its cache; within a chunk it is one
+  // vectorised pass (an integer OR reduction).
+  std::atomic<bool> non_finite{false};
+  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+    const Real* a = actions;  // a local base pointer: through the closure GCC would gather
+    unsigned bad = 0;
+#pragma omp simd reduction(| : bad)
+    for (std::size_t i = begin; i < end; ++i) bad |= !(std::abs(a[i]) <= std::numeric_limits<Real>::max());
+    if (bad) non_finite.store(true, std::memory_order_relaxed);
+  });
+  if (non_finite.load(std::memory_order_relaxed)) {
     for (std::size_t i = 0; i < n_; ++i)
       if (!std::isfinite(actions[i])) {
         std::ostringstream s;

@@ -1,0 +1,108 @@
+// The neural-network benchmark, shared by bench/bench_nn.cpp (Google
+// Benchmark) and the command line (`qshape bench nn`), so both time the same
+// code.
+//
+// FLOP counting (multiply and add count as two, bias, ReLU, loss and Adam
+// are not counted): a layer of in x out on a batch B costs 2*in*out*B per
+// GEMM. One DQN update runs the online forward, the target forward, the
+// weight-gradient GEMM of every layer and the input-gradient GEMM of every
+// layer but the first, so with F = sum over layers of 2*in*out*B it costs
+// 3F + (F minus the first layer's share).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "qshape/adam.hpp"
+#include "qshape/mlp.hpp"
+
+namespace qshape {
+
+// CPU seconds consumed so far by the calling thread. The benchmarks time
+// with it rather than the wall clock, so that a busy shared machine
+// (preemption) does not count against the code under test.
+double thread_cpu_seconds();
+
+// One benchmark case, timings as the median over repetitions.
+struct NnBenchResult {
+  std::string name;                       // e.g. "dqn_update [6, 256, 256, 3] batch 128"
+  double microseconds_per_update = 0.0;   // median thread CPU time of one call
+  double gflops = 0.0;                    // counted FLOPs / median time, in GFLOP/s
+  double gemm_gflops = 0.0;               // large single-thread GEMM rate of the same run
+};
+
+// One DQN-like update of a float online/target pair, as SB3's DQN.train step:
+// target inference on next_obs, TD targets r + 0.99 (1 - terminated) max_a Q',
+// online forward on obs, Huber loss on the taken action of each column,
+// backward, clip_grad_norm 10, Adam step (lr 1e-4). The batches come from a
+// fixed pool of random transitions, cycled.
+class DqnUpdateBench {
+ public:
+  // sizes as for Mlp (at least {obs, actions}), batch >= 1.
+  DqnUpdateBench(std::vector<Eigen::Index> sizes, Eigen::Index batch, std::uint64_t seed = 0);
+  // Performs one update.
+  void run();
+  // Counted FLOPs of one update (see the header comment).
+  double flops() const { return flops_; }
+  // "dqn_update [sizes] batch B".
+  const std::string& name() const { return name_; }
+  // Huber loss of the last update.
+  double last_loss() const { return last_loss_; }
+
+ private:
+  using Matrix = Eigen::MatrixXf;
+  static constexpr Eigen::Index kPoolBatches = 16;
+
+  Eigen::Index batch_;
+  Mlp<float> online_;
+  Mlp<float> target_;
+  Adam<float> adam_;
+  MlpScratch<float> scratch_;
+  Matrix obs_;                         // obs x (kPoolBatches * batch)
+  Matrix next_obs_;                    // obs x (kPoolBatches * batch)
+  std::vector<Eigen::Index> actions_;  // kPoolBatches * batch
+  Eigen::VectorXf rewards_;            // kPoolBatches * batch
+  Eigen::VectorXf terminated_;         // kPoolBatches * batch, 0 or 1
+  Matrix q_next_;                      // actions x batch
+  Matrix td_target_;                   // 1 x batch
+  Matrix q_taken_;                     // 1 x batch
+  Matrix d_q_taken_;                   // 1 x batch
+  Matrix d_q_;                         // actions x batch
+  Eigen::Index next_batch_ = 0;
+  double flops_ = 0.0;
+  double last_loss_ = 0.0;
+  std::string name_;
+};
+
+// C (n x n) = A (n x n) * B (n x n) in float on one thread: the reference
+// rate the MLP update is compared with.
+class GemmBench {
+ public:
+  explicit GemmBench(Eigen::Index n, std::uint64_t seed = 0);
+  // Performs one product.
+  void run();
+  // 2 n^3.
+  double flops() const { return 2.0 * static_cast<double>(n_) * static_cast<double>(n_) * static_cast<double>(n_); }
+  // "gemm n x n x n".
+  const std::string& name() const { return name_; }
+
+ private:
+  Eigen::Index n_;
+  Eigen::MatrixXf a_, b_, c_;  // n x n each
+  std::string name_;
+};
+
+struct NnBenchOptions {
+  int repetitions = 5;       // timings per case; the median is reported
+  double min_seconds = 0.2;  // each timing runs the case at least this long
+  Eigen::Index gemm_size = 1024;
+};
+
+// Times the large GEMM and the DQN updates of [6, 64, 64, 3] batch 32 and
+// [6, 256, 256, 3] batch 128; returns the GEMM first, then the updates, each
+// with gemm_gflops set. Throws std::invalid_argument for repetitions < 1 or
+// min_seconds < 0.
+std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options = {});
+
+}  // namespace qshape

@@ -1,0 +1,82 @@
+// Hot pieces of the MLP layer: one dense layer forward, its two backward
+// products, and the Adam update, each as a fast kernel (Eigen GEMM / packet
+// expressions, mlp_kernels.cpp) beside its plain reference twin (scalar loops,
+// no fused multiply-add, mlp_kernels_reference.cpp). Tests check one against
+// the other.
+//
+// Samples are columns: an activation is (features x batch), column-major; a
+// weight matrix is (out x in), column-major; a bias is (out). Outputs come
+// first, then inputs. Output buffers must not alias inputs. Callers name the
+// scalar explicitly (dense_forward<float>(...)): Eigen maps do not deduce it.
+//
+// Reference summation order: every dot product over the inner index k runs
+// k = 0, 1, ... in ascending order from 0, and the bias is added last; a bias
+// gradient sums the batch columns j = 0, 1, ... in ascending order.
+#pragma once
+
+#include "qshape/eigen.hpp"
+
+namespace qshape::kernels {
+
+template <class Scalar>
+using MatrixRef = Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>;
+template <class Scalar>
+using ConstMatrixRef = Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>;
+template <class Scalar>
+using VectorRef = Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+template <class Scalar>
+using ConstVectorRef = Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+
+// y (out x B) = W (out x in) * x (in x B) + b (out), then ReLU if relu
+// (NaN propagates through the ReLU).
+template <class Scalar>
+void dense_forward(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> x,
+                   ConstVectorRef<Scalar> b, bool relu);
+template <class Scalar>
+void dense_forward_reference(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> x,
+                             ConstVectorRef<Scalar> b, bool relu);
+
+// dW (out x in) = dy (out x B) * x^T (B x in) and db (out) = row sums of dy;
+// with accumulate, both are added to the existing values instead.
+template <class Scalar>
+void dense_param_grad(MatrixRef<Scalar> dw, VectorRef<Scalar> db, ConstMatrixRef<Scalar> dy,
+                      ConstMatrixRef<Scalar> x, bool accumulate);
+template <class Scalar>
+void dense_param_grad_reference(MatrixRef<Scalar> dw, VectorRef<Scalar> db, ConstMatrixRef<Scalar> dy,
+                                ConstMatrixRef<Scalar> x, bool accumulate);
+
+// dx (in x B) = W^T (in x out) * dy (out x B).
+template <class Scalar>
+void dense_input_grad(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy);
+template <class Scalar>
+void dense_input_grad_reference(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy);
+
+// As dense_input_grad, then the ReLU backward of the layer that produced x:
+// entries where x (in x B, the layer input after its ReLU) is not > 0 are zeroed.
+template <class Scalar>
+void dense_input_grad_relu(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy,
+                           ConstMatrixRef<Scalar> x);
+template <class Scalar>
+void dense_input_grad_relu_reference(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy,
+                                     ConstMatrixRef<Scalar> x);
+
+// Per-step Adam coefficients, computed in double by the optimiser:
+// step_size = lr / (1 - beta1^t), bias_correction2_sqrt = sqrt(1 - beta2^t).
+struct AdamCoefficients {
+  double beta1;
+  double beta2;
+  double eps;
+  double step_size;
+  double bias_correction2_sqrt;
+};
+
+// One Adam update over n parameters, in torch.optim.Adam's order of operations:
+// m = b1*m + (1-b1)*g; v = b2*v + (1-b2)*g*g;
+// p = p + (-step_size) * m / (sqrt(v) / bias_correction2_sqrt + eps).
+template <class Scalar>
+void adam_update(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoefficients& c, Eigen::Index n);
+template <class Scalar>
+void adam_update_reference(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoefficients& c,
+                           Eigen::Index n);
+
+}  // namespace qshape::kernels

@@ -1,0 +1,280 @@
+#include "qshape/dqn.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <filesystem>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include "qshape/acrobot.hpp"
+#include "qshape/loss.hpp"
+
+namespace qshape {
+
+namespace {
+
+constexpr std::int64_t kMaxInt = std::numeric_limits<std::int64_t>::max();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// Stream domains (rng.hpp) of a run's randomness.
+constexpr std::uint64_t kInitDomain = 11;     // network initialisation
+constexpr std::uint64_t kAgentDomain = 12;    // exploration and minibatch sampling
+constexpr std::uint64_t kEvalSeedDomain = 13; // seeds of evaluation batches
+
+std::vector<Eigen::Index> layer_sizes(std::size_t obs_dim, const std::vector<std::int64_t>& arch, std::size_t out) {
+  std::vector<Eigen::Index> sizes{static_cast<Eigen::Index>(obs_dim)};
+  for (auto h : arch) sizes.push_back(h);
+  sizes.push_back(static_cast<Eigen::Index>(out));
+  return sizes;
+}
+
+AcrobotBatch<float> make_env(const Task& task, std::size_t n, std::uint64_t seed) {
+  if (task.family != EnvFamily::Acrobot || !task.action_space.is_discrete())
+    throw std::invalid_argument("dqn needs a discrete task, got '" + task.name + "' with action space " +
+                                task.action_space.describe());
+  return AcrobotBatch<float>(n, seed, AcrobotParams{}, task.action_space);
+}
+
+}  // namespace
+
+const SettingsSchema<DqnConfig>& DqnConfig::schema() {
+  static const SettingsSchema<DqnConfig> schema = [] {
+    SettingsSchema<DqnConfig> s("dqn");
+    using C = DqnConfig;
+    s.add("total_timesteps", &C::total_timesteps, 1, kMaxInt, "environment steps of the run (--steps)");
+    s.add("learning_rate", &C::learning_rate, 0.0, 1.0, "Adam learning rate");
+    s.add("buffer_size", &C::buffer_size, 1, kMaxInt, "replay buffer capacity (transitions)");
+    s.add("learning_starts", &C::learning_starts, 0, kMaxInt, "steps of uniform random actions before learning");
+    s.add("batch_size", &C::batch_size, 1, 1 << 20, "minibatch size");
+    s.add("tau", &C::tau, 0.0, 1.0, "target update coefficient (1 = hard copy)");
+    s.add("gamma", &C::gamma, 0.0, 1.0, "discount factor");
+    s.add("train_freq", &C::train_freq, 1, kMaxInt, "vector-env steps between training phases");
+    s.add("gradient_steps", &C::gradient_steps, -1, kMaxInt, "gradient steps per phase (-1: as many as env steps collected)");
+    s.add("target_update_interval", &C::target_update_interval, 1, kMaxInt, "env steps between target updates");
+    s.add("exploration_fraction", &C::exploration_fraction, 0.0, 1.0, "fraction of the run over which epsilon decays");
+    s.add("exploration_initial_eps", &C::exploration_initial_eps, 0.0, 1.0, "initial epsilon");
+    s.add("exploration_final_eps", &C::exploration_final_eps, 0.0, 1.0, "final epsilon");
+    s.add("max_grad_norm", &C::max_grad_norm, 0.0, kInf, "clip the total gradient norm to this");
+    s.add("net_arch", &C::net_arch, 1, 1 << 16, "hidden layer widths of the Q-network");
+    s.add("n_envs", &C::n_envs, 1, 1 << 20, "environments stepped together");
+    s.add("loss", &C::loss, {"huber", "mse"}, "TD loss (SB3 DQN: huber)");
+    s.add("eval_freq", &C::eval_freq, 0, kMaxInt, "env steps between greedy evaluations (0: only at the end)");
+    s.add("eval_episodes", &C::eval_episodes, 1, 1 << 20, "greedy episodes per evaluation (one batch)");
+    return s;
+  }();
+  return schema;
+}
+
+DqnConfig dqn_preset(const std::string& name) {
+  const std::filesystem::path path = std::filesystem::path(QSHAPE_DATA_DIR) / "presets" / "dqn" / (name + ".toml");
+  if (!std::filesystem::exists(path)) {
+    std::string known;
+    for (const auto& e : std::filesystem::directory_iterator(path.parent_path()))
+      if (e.path().extension() == ".toml") known += (known.empty() ? "" : ", ") + e.path().stem().string();
+    throw std::invalid_argument("unknown dqn preset '" + name + "'; known presets: " + known);
+  }
+  DqnConfig config;
+  DqnConfig::schema().apply(config, read_settings_file(path.string()));
+  return config;
+}
+
+double dqn_exploration_rate(const DqnConfig& c, double progress) {
+  if (progress > c.exploration_fraction || c.exploration_fraction == 0) return c.exploration_final_eps;
+  return c.exploration_initial_eps +
+         progress * (c.exploration_final_eps - c.exploration_initial_eps) / c.exploration_fraction;
+}
+
+DqnAgent::DqnAgent(const DqnConfig& config, std::size_t obs_dim, std::size_t num_actions, std::uint64_t seed)
+    : config_(config), q_(layer_sizes(obs_dim, config.net_arch, num_actions)), target_(q_.sizes()),
+      adam_(q_.parameter_count(), AdamOptions{.lr = config.learning_rate}) {
+  RandomStream init(stream_key(seed, 0, kInitDomain));
+  q_.reset_parameters(init);
+  target_.parameters() = q_.parameters();
+}
+
+void DqnAgent::greedy_actions(const float* obs, std::size_t n, std::int32_t* actions) {
+  const auto rows = q_.input_size();
+  const auto cols = static_cast<Eigen::Index>(n);
+  obs_ = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(obs, rows, cols);
+  q_values_.resize(q_.output_size(), cols);
+  q_.infer(obs_, q_values_, scratch_);
+  for (Eigen::Index i = 0; i < cols; ++i) {
+    Eigen::Index best;
+    q_values_.col(i).maxCoeff(&best);
+    actions[i] = static_cast<std::int32_t>(best);
+  }
+}
+
+double DqnAgent::train_step(const Minibatch& batch) {
+  const Eigen::Index b = batch.obs.cols();
+  next_q_.resize(q_.output_size(), b);
+  target_.infer(batch.next_obs, next_q_, scratch_);
+  td_target_ = batch.rewards.array() + (1.0f - batch.terminated.array()) * static_cast<float>(config_.gamma) *
+                                           next_q_.colwise().maxCoeff().array();
+  const auto q = q_.forward(batch.obs);
+  q_taken_.resize(1, b);
+  for (Eigen::Index j = 0; j < b; ++j) q_taken_(0, j) = q(batch.discrete_actions(j), j);
+  d_taken_.resize(1, b);
+  const double loss = config_.loss == "huber" ? huber_loss(q_taken_, td_target_, d_taken_)
+                                              : mse_loss(q_taken_, td_target_, d_taken_);
+  d_output_.setZero(q_.output_size(), b);
+  for (Eigen::Index j = 0; j < b; ++j) d_output_(batch.discrete_actions(j), j) = d_taken_(0, j);
+  q_.backward(d_output_);
+  clip_grad_norm(q_.gradients(), config_.max_grad_norm);
+  adam_.step(q_.parameters(), q_.gradients());
+  return loss;
+}
+
+void DqnAgent::update_target() {
+  const float tau = static_cast<float>(config_.tau);
+  if (tau == 1.0f)
+    target_.parameters() = q_.parameters();
+  else
+    target_.parameters() = tau * q_.parameters() + (1.0f - tau) * target_.parameters();
+}
+
+std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int64_t episodes, std::uint64_t seed) {
+  if (episodes <= 0) throw std::invalid_argument("evaluate: episodes must be positive, got " + std::to_string(episodes));
+  const auto n = static_cast<std::size_t>(episodes);
+  auto env = make_env(task, n, seed);
+  if (static_cast<std::size_t>(q.input_size()) != env.kObsDim ||
+      static_cast<std::size_t>(q.output_size()) != task.action_space.num_actions())
+    throw std::invalid_argument("evaluate: Q-network " + std::to_string(q.input_size()) + " -> " +
+                                std::to_string(q.output_size()) + " does not fit task '" + task.name + "' (" +
+                                std::to_string(env.kObsDim) + " observations, " +
+                                std::to_string(task.action_space.num_actions()) + " actions)");
+  std::vector<double> returns(n, 0.0);
+  std::vector<bool> finished(n, false);
+  std::size_t remaining = n;
+  std::vector<std::int32_t> actions(n);
+  MlpScratch<float> scratch;
+  Eigen::MatrixXf obs, values(q.output_size(), static_cast<Eigen::Index>(n));
+  while (remaining > 0) {
+    obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        env.out.obs.data(), q.input_size(), static_cast<Eigen::Index>(n));
+    q.infer(obs, values, scratch);
+    for (std::size_t i = 0; i < n; ++i) {
+      Eigen::Index best;
+      values.col(static_cast<Eigen::Index>(i)).maxCoeff(&best);
+      actions[i] = static_cast<std::int32_t>(best);
+    }
+    env.step(actions.data());
+    for (std::size_t i = 0; i < n; ++i)
+      if (!finished[i] && (env.out.terminated[i] || env.out.truncated[i])) {
+        returns[i] = env.out.final_return[i];
+        finished[i] = true;
+        --remaining;
+      }
+  }
+  return returns;
+}
+
+DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const ProgressFn& progress) {
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  const auto seconds_since_start = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+
+  const auto n = static_cast<std::size_t>(c.n_envs);
+  auto env = make_env(task, n, seed);
+  const std::size_t obs_dim = env.kObsDim;
+  const std::size_t num_actions = task.action_space.num_actions();
+  DqnRun run;
+  run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
+  run.buffer = std::make_unique<ReplayBuffer>(
+      ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = obs_dim});
+  DqnAgent& agent = *run.agent;
+  ReplayBuffer& buffer = *run.buffer;
+  TrainCurves& curves = run.curves;
+  RandomStream rng(stream_key(seed, 0, kAgentDomain));
+  const std::uint64_t eval_seed_base = stream_key(seed, 0, kEvalSeedDomain);
+
+  std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
+  std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
+  std::vector<std::int32_t> actions(n), greedy(n);
+  std::deque<double> recent;  // last 100 training returns
+  Minibatch minibatch;
+
+  std::int64_t num_timesteps = 0, n_calls = 0;
+  const std::int64_t target_every = std::max<std::int64_t>(c.target_update_interval / c.n_envs, 1);
+  double exploration_rate = c.exploration_initial_eps;
+  std::int64_t next_eval = c.eval_freq > 0 ? c.eval_freq : kMaxInt;
+  double last_report = 0;
+
+  const auto evaluate = [&] {
+    const auto index = static_cast<std::uint64_t>(curves.evals.size());
+    curves.evals.push_back(
+        {num_timesteps, evaluate_dqn(agent.q_network(), task, c.eval_episodes, eval_seed_base + index)});
+  };
+  const auto report = [&] {
+    if (!progress) return;
+    const double mean = recent.empty() ? std::nan("")
+                                       : std::accumulate(recent.begin(), recent.end(), 0.0) / recent.size();
+    progress({num_timesteps, c.total_timesteps, static_cast<std::int64_t>(curves.episodes.size()), mean,
+              seconds_since_start()});
+  };
+
+  while (num_timesteps < c.total_timesteps) {
+    // Collect train_freq vector steps (SB3 collect_rollouts).
+    std::int64_t collected = 0;
+    for (; collected < c.train_freq && num_timesteps < c.total_timesteps; ++collected) {
+      const bool random_phase = num_timesteps < c.learning_starts;
+      if (!random_phase) agent.greedy_actions(obs.data(), n, greedy.data());
+      for (std::size_t i = 0; i < n; ++i) {
+        const bool explore = random_phase || rng.next_unit() < exploration_rate;
+        actions[i] = explore ? static_cast<std::int32_t>(rng.next_below(num_actions)) : greedy[i];
+      }
+      env.step(actions.data());
+      num_timesteps += c.n_envs;
+
+      // s' is the observation the step reached: for a finished episode the
+      // kept final observation, never the reset one.
+      std::copy(env.out.obs.begin(), env.out.obs.end(), next_obs.begin());
+      for (std::size_t i = 0; i < n; ++i) {
+        if (!(env.out.terminated[i] || env.out.truncated[i])) continue;
+        for (std::size_t k = 0; k < obs_dim; ++k) next_obs[k * n + i] = env.out.final_obs[k * n + i];
+        curves.episodes.push_back({env.out.final_return[i], env.out.final_length[i], num_timesteps,
+                                   seconds_since_start()});
+        recent.push_back(env.out.final_return[i]);
+        if (recent.size() > 100) recent.pop_front();
+      }
+      buffer.add_batch({.n = n,
+                        .obs = obs,
+                        .next_obs = next_obs,
+                        .discrete_actions = actions,
+                        .rewards = {env.out.reward.data(), n},
+                        .terminated = {env.out.terminated.data(), n},
+                        .truncated = {env.out.truncated.data(), n}});
+      std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
+
+      // SB3 _on_step: target update and exploration schedule.
+      if (++n_calls % target_every == 0) agent.update_target();
+      exploration_rate = dqn_exploration_rate(c, static_cast<double>(num_timesteps) / c.total_timesteps);
+      if (num_timesteps >= next_eval) {
+        evaluate();
+        next_eval += c.eval_freq;
+      }
+    }
+    // SB3 train(): after learning_starts.
+    if (num_timesteps > c.learning_starts) {
+      const std::int64_t steps = c.gradient_steps >= 0 ? c.gradient_steps : collected * c.n_envs;
+      for (std::int64_t g = 0; g < steps; ++g) {
+        buffer.sample(static_cast<std::size_t>(c.batch_size), rng, minibatch);
+        agent.train_step(minibatch);
+      }
+      curves.updates += steps;
+    }
+    if (seconds_since_start() - last_report >= 1.0) {
+      last_report = seconds_since_start();
+      report();
+    }
+  }
+  if (curves.evals.empty() || curves.evals.back().step != num_timesteps) evaluate();
+  curves.steps = num_timesteps;
+  curves.wall_time = seconds_since_start();
+  report();
+  return run;
+}
+
+}  // namespace qshape

@@ -1,0 +1,143 @@
+#include "qshape/nn_bench.hpp"
+
+#include <algorithm>
+#include <ctime>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+#include "qshape/loss.hpp"
+#include "qshape/rng.hpp"
+
+namespace qshape {
+
+namespace {
+
+std::string format_sizes(const std::vector<Eigen::Index>& sizes) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < sizes.size(); ++i) s += (i ? ", " : "") + std::to_string(sizes[i]);
+  return s + "]";
+}
+
+void fill_uniform(Eigen::Ref<Eigen::MatrixXf> m, RandomStream& rng, double low, double high) {
+  for (Eigen::Index j = 0; j < m.cols(); ++j) {
+    for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = static_cast<float>(rng.next_uniform(low, high));
+  }
+}
+
+// Median thread CPU time in seconds of one call of run(), over `repetitions`
+// timings of at least min_seconds each (after one untimed warm-up call).
+template <class Case>
+double median_seconds(Case& c, int repetitions, double min_seconds) {
+  std::vector<double> per_call;
+  c.run();
+  for (int r = 0; r < repetitions; ++r) {
+    std::int64_t calls = 0;
+    const double start = thread_cpu_seconds();
+    double elapsed = 0.0;
+    do {
+      c.run();
+      ++calls;
+      elapsed = thread_cpu_seconds() - start;
+    } while (elapsed < min_seconds);
+    per_call.push_back(elapsed / static_cast<double>(calls));
+  }
+  std::sort(per_call.begin(), per_call.end());
+  const std::size_t n = per_call.size();
+  return n % 2 ? per_call[n / 2] : 0.5 * (per_call[n / 2 - 1] + per_call[n / 2]);
+}
+
+}  // namespace
+
+double thread_cpu_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+DqnUpdateBench::DqnUpdateBench(std::vector<Eigen::Index> sizes, Eigen::Index batch, std::uint64_t seed)
+    : batch_(batch), online_(sizes), target_(sizes), adam_(online_.parameter_count(), AdamOptions{.lr = 1e-4}) {
+  if (batch < 1) throw std::invalid_argument("DqnUpdateBench: batch " + std::to_string(batch) + " must be >= 1");
+  RandomStream rng(stream_key(seed, 0));
+  online_.reset_parameters(rng);
+  hard_update(target_, online_);
+  const Eigen::Index obs = online_.input_size();
+  const Eigen::Index n_actions = online_.output_size();
+  const Eigen::Index pool = kPoolBatches * batch;
+  obs_.resize(obs, pool);
+  next_obs_.resize(obs, pool);
+  fill_uniform(obs_, rng, -1.0, 1.0);
+  fill_uniform(next_obs_, rng, -1.0, 1.0);
+  actions_.resize(static_cast<std::size_t>(pool));
+  for (auto& a : actions_) a = static_cast<Eigen::Index>(rng.next_below(static_cast<std::uint64_t>(n_actions)));
+  rewards_ = Eigen::VectorXf::Constant(pool, -1.0f);
+  terminated_.resize(pool);
+  for (Eigen::Index i = 0; i < pool; ++i) terminated_[i] = rng.next_unit() < 0.01 ? 1.0f : 0.0f;
+  q_next_.resize(n_actions, batch);
+  td_target_.resize(1, batch);
+  q_taken_.resize(1, batch);
+  d_q_taken_.resize(1, batch);
+  d_q_.resize(n_actions, batch);
+
+  double forward = 0.0;
+  double input_grad = 0.0;
+  for (int l = 0; l < online_.num_layers(); ++l) {
+    const double layer = 2.0 * static_cast<double>(sizes[l] * sizes[l + 1] * batch);
+    forward += layer;
+    if (l > 0) input_grad += layer;
+  }
+  flops_ = 3.0 * forward + input_grad;
+  name_ = "dqn_update " + format_sizes(sizes) + " batch " + std::to_string(batch);
+}
+
+void DqnUpdateBench::run() {
+  constexpr float kGamma = 0.99f;
+  const Eigen::Index first = (next_batch_ % kPoolBatches) * batch_;
+  ++next_batch_;
+  target_.infer(next_obs_.middleCols(first, batch_), q_next_, scratch_);
+  for (Eigen::Index j = 0; j < batch_; ++j) {
+    td_target_(0, j) = rewards_[first + j] + kGamma * (1.0f - terminated_[first + j]) * q_next_.col(j).maxCoeff();
+  }
+  const auto q = online_.forward(obs_.middleCols(first, batch_));
+  for (Eigen::Index j = 0; j < batch_; ++j) q_taken_(0, j) = q(actions_[static_cast<std::size_t>(first + j)], j);
+  last_loss_ = huber_loss(q_taken_, td_target_, d_q_taken_);
+  d_q_.setZero();
+  for (Eigen::Index j = 0; j < batch_; ++j) d_q_(actions_[static_cast<std::size_t>(first + j)], j) = d_q_taken_(0, j);
+  online_.backward(d_q_);
+  clip_grad_norm(online_.gradients(), 10.0);
+  adam_.step(online_.parameters(), online_.gradients());
+}
+
+GemmBench::GemmBench(Eigen::Index n, std::uint64_t seed) : n_(n) {
+  if (n < 1) throw std::invalid_argument("GemmBench: size " + std::to_string(n) + " must be >= 1");
+  RandomStream rng(stream_key(seed, 1));
+  a_.resize(n, n);
+  b_.resize(n, n);
+  c_.resize(n, n);
+  fill_uniform(a_, rng, -1.0, 1.0);
+  fill_uniform(b_, rng, -1.0, 1.0);
+  name_ = "gemm " + std::to_string(n) + " x " + std::to_string(n) + " x " + std::to_string(n);
+}
+
+void GemmBench::run() { c_.noalias() = a_ * b_; }
+
+std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {
+  if (options.repetitions < 1 || !(options.min_seconds >= 0.0)) {
+    throw std::invalid_argument("run_nn_bench: repetitions " + std::to_string(options.repetitions) +
+                                " must be >= 1 and min_seconds " + std::to_string(options.min_seconds) + " >= 0");
+  }
+  std::vector<NnBenchResult> results;
+  GemmBench gemm(options.gemm_size);
+  const double gemm_seconds = median_seconds(gemm, options.repetitions, options.min_seconds);
+  const double gemm_gflops = gemm.flops() / gemm_seconds * 1e-9;
+  results.push_back({gemm.name(), gemm_seconds * 1e6, gemm_gflops, gemm_gflops});
+  const std::pair<std::vector<Eigen::Index>, Eigen::Index> cases[] = {{{6, 64, 64, 3}, 32}, {{6, 256, 256, 3}, 128}};
+  for (const auto& [sizes, batch] : cases) {
+    DqnUpdateBench update(sizes, batch);
+    const double seconds = median_seconds(update, options.repetitions, options.min_seconds);
+    results.push_back({update.name(), seconds * 1e6, update.flops() / seconds * 1e-9, gemm_gflops});
+  }
+  return results;
+}
+
+}  // namespace qshape

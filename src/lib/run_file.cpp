@@ -1,0 +1,122 @@
+#include "qshape/run_file.hpp"
+
+#include <stdexcept>
+
+namespace qshape {
+
+namespace {
+
+using RowMajorMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+std::string layer_name(int k) { return "layer_" + std::to_string(k); }
+
+}  // namespace
+
+void save_mlp(const h5::Group& group, const Mlp<float>& net) {
+  std::vector<std::int64_t> sizes(net.sizes().begin(), net.sizes().end());
+  group.set_attr_ints("layer_sizes", sizes);
+  group.set_attr_string("hidden_activation", "relu");
+  group.set_attr_string("output_activation", "linear");
+  // Index of the activation that is the embedding: the last hidden layer,
+  // i.e. the output of Linear layer num_layers - 2 after its ReLU.
+  group.set_attr_int("embedding_layer", net.num_layers() - 2);
+  for (int k = 0; k < net.num_layers(); ++k) {
+    const auto layer = group.create_group(layer_name(k));
+    const RowMajorMatrix w = net.weight(k);  // (out, in), row-major as HDF5 stores it
+    layer.write<float>("weight", {w.data(), static_cast<std::size_t>(w.size())}, static_cast<std::size_t>(w.rows()),
+                       static_cast<std::size_t>(w.cols()));
+    const auto b = net.bias(k);
+    layer.write<float>("bias", {b.data(), static_cast<std::size_t>(b.size())});
+  }
+}
+
+Mlp<float> load_mlp(const h5::Group& group) {
+  const auto sizes64 = group.attr_ints("layer_sizes");
+  if (sizes64.size() < 2) throw std::runtime_error(group.describe() + ": layer_sizes needs at least two entries");
+  std::vector<Eigen::Index> sizes(sizes64.begin(), sizes64.end());
+  for (auto s : sizes)
+    if (s < 1) throw std::runtime_error(group.describe() + ": layer_sizes entries must be positive");
+  Mlp<float> net(sizes);
+  for (int k = 0; k < net.num_layers(); ++k) {
+    const auto out = static_cast<std::size_t>(sizes[k + 1]), in = static_cast<std::size_t>(sizes[k]);
+    RowMajorMatrix w(out, in);
+    group.read_into<float>(layer_name(k) + "/weight", {w.data(), out * in}, {out, in});
+    net.weight(k) = w;
+    auto b = net.bias(k);
+    group.read_into<float>(layer_name(k) + "/bias", {b.data(), out}, {out});
+  }
+  return net;
+}
+
+void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
+                    const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
+                    const ReplayBuffer* replay) {
+  h5::AtomicFileWriter writer(path);
+  const auto root = writer.root();
+  h5::write_format(root, kRunFormat, kRunFormatVersion);
+  root.set_attr_string("task", info.task);
+  root.set_attr_string("algo", info.algo);
+  root.set_attr_string("method", info.method);
+  root.set_attr_int("seed", static_cast<std::int64_t>(info.seed));
+  root.set_attr_string("config", info.config_toml);
+  root.set_attr_string("status", "complete");
+  root.set_attr_double("wall_time", curves.wall_time);
+  root.set_attr_int("total_steps", curves.steps);
+  root.set_attr_int("updates", curves.updates);
+
+  const auto model = root.create_group("model");
+  for (const auto& [name, net] : networks) save_mlp(model.create_group(name), *net);
+
+  const auto train = root.create_group("curves/train");
+  const std::size_t e = curves.episodes.size();
+  std::vector<double> returns(e), wall(e);
+  std::vector<std::int64_t> lengths(e), end_steps(e);
+  for (std::size_t i = 0; i < e; ++i) {
+    returns[i] = curves.episodes[i].episode_return;
+    lengths[i] = curves.episodes[i].length;
+    end_steps[i] = curves.episodes[i].end_step;
+    wall[i] = curves.episodes[i].wall_time;
+  }
+  train.write<double>("episode_return", returns);
+  train.write<std::int64_t>("episode_length", lengths);
+  train.write<std::int64_t>("end_step", end_steps);
+  train.write<double>("wall_time", wall);
+
+  const auto eval = root.create_group("curves/eval");
+  const std::size_t k = curves.evals.empty() ? 0 : curves.evals.front().returns.size();
+  std::vector<std::int64_t> steps;
+  std::vector<double> means, all;
+  for (const auto& r : curves.evals) {
+    if (r.returns.size() != k) throw std::logic_error("evaluations with different episode counts");
+    steps.push_back(r.step);
+    means.push_back(r.mean());
+    all.insert(all.end(), r.returns.begin(), r.returns.end());
+  }
+  eval.write<std::int64_t>("step", steps);
+  eval.write<double>("mean_return", means);
+  eval.write<double>("returns", all, curves.evals.size(), k);
+
+  if (replay) replay->save(root.create_group("replay"));
+  writer.commit();
+}
+
+LoadedModel load_run_model(const std::string& path, const std::string& network) {
+  const auto file = h5::File::open(path);
+  const auto root = file.root();
+  try {
+    h5::check_format(root, kRunFormat, 1, kRunFormatVersion);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": not a qshape run file: " + e.what());
+  }
+  RunInfo info;
+  info.task = root.attr_string("task");
+  info.algo = root.attr_string("algo");
+  info.method = root.attr_string("method");
+  info.seed = static_cast<std::uint64_t>(root.attr_int("seed"));
+  info.config_toml = root.attr_string("config");
+  const std::string group = "model/" + network;
+  if (!root.is_group(group)) throw std::runtime_error(path + ": has no network '" + network + "' (/" + group + ")");
+  return {info, load_mlp(root.open_group(group))};
+}
+
+}  // namespace qshape
