@@ -4,6 +4,8 @@
 // single-thread float GEMM, so that the update's GFLOP/s can be read as a
 // fraction of what the GEMM kernel reaches on this machine. Run with
 //   bench_nn --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+// and, on a shared machine, --benchmark_enable_random_interleaving=true so
+// that load changes do not fall on one case only. Timing is thread CPU time.
 #include <benchmark/benchmark.h>
 
 #include "qshape/nn_bench.hpp"

@@ -5,20 +5,20 @@
 // (validation, OpenMP chunks, the reference kernel for double, the fast one
 // for float, auto-resets) preceded by a uniform random policy that writes the
 // action column (RandomPolicy: a pure function of seed, env and step, drawn
-// from rng.hpp's counter-based streams). The policy fill is split over the
-// same threads, in the same contiguous halves, as the step. Episode phases are staggered at
-// start (env i begins at episode step i mod time_limit), so every step resets
-// about n / time_limit envs -- the steady state of a long run -- and any window
-// of steps carries its share of resets.
+// from rng.hpp's counter-based streams), split over the same threads in the
+// same contiguous chunks as the step. Episode phases are staggered at start
+// (env i begins at episode step i mod time_limit), so every step resets about
+// n / time_limit envs -- the steady state of a long run -- and any window of
+// steps carries its share of resets.
 //
-// Bytes per env-step (bytes_per_env_step) counts the columns the measured path
-// reads and writes per env and step, each access once: the policy's action
-// write, step()'s pre-pass over the actions, the kernel's state,
-// observation, reward, flags and episode counters, and the scan of the two
-// flag columns for finished episodes; resets (1/time_limit of the envs, about
-// 100 bytes each) add under one byte and are left out. Read against the
-// memcpy traffic rate (bytes read + written per second) it tells how far a
-// figure is from the memory-bandwidth limit of its working set.
+// Bytes per env-step (bytes_per_env_step): the sizes of the per-env columns
+// that one step reads plus those it writes, each column once per direction
+// however many passes touch it (a column read and written counts twice; the
+// action column, written by the policy and read by the step, too). Resets
+// (1/time_limit of the envs, about 100 bytes each) add under one byte and are
+// left out. Read against the memcpy traffic rate (bytes read + written per
+// second), it tells how far a figure is from the memory-bandwidth limit once
+// the batch outgrows the caches.
 #pragma once
 
 #include <omp.h>
@@ -31,7 +31,6 @@
 #include <cstring>
 #include <memory>
 #include <ostream>
-#include <string>
 #include <vector>
 
 #include "qshape/acrobot.hpp"
@@ -50,15 +49,42 @@ inline const char* to_string(Precision p) { return p == Precision::Double ? "dou
 // Stream domain of the benchmark's random policy (env resets use kEnvResetDomain).
 inline constexpr std::uint64_t kRandomPolicyDomain = 2;
 
+// The policy is compiled for 512-bit vectors where GCC targets x86-64, whose
+// tuning prefers 256-bit ones: a 64-bit multiply then covers 8 lanes, not 4,
+// in the same time (up to the matching pop_options below).
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#pragma GCC push_options
+#pragma GCC target("prefer-vector-width=512")
+#endif
+
 // Envs per thread below which the policy fill stays on the calling thread.
 inline constexpr std::size_t kPolicyMinChunk = 2048;
 
-// Uniform random policy over a batch. The action of env i at step t comes
-// from draw i of stream (seed, t) of domain kRandomPolicyDomain: a pure
-// function of (seed, i, t), whatever the thread count or the batch split.
-// Streams are keyed by step and count envs, rather than keyed by env and
-// counting steps, so that a step needs one key, not a column of n 8-byte keys
-// read from memory.
+// Calls fn(begin, end) on contiguous chunks of [0, n) over the OpenMP
+// threads, split as the batch step splits its envs (equal chunks, multiples of
+// 64), so each thread writes the actions it then steps. One chunk runs on the
+// calling thread without entering a parallel region.
+template <class Fn>
+void for_policy_chunks(std::size_t n, Fn fn) {
+  const auto threads = static_cast<std::size_t>(std::max(1, omp_get_max_threads()));
+  std::size_t chunk = std::max(kPolicyMinChunk, (n + threads - 1) / threads);
+  chunk = (chunk + 63) / 64 * 64;
+  const std::size_t num_chunks = (n + chunk - 1) / chunk;
+  if (num_chunks <= 1) {
+    fn(std::size_t{0}, n);
+    return;
+  }
+#pragma omp parallel for schedule(static)
+  for (std::size_t c = 0; c < num_chunks; ++c) fn(c * chunk, std::min(n, (c + 1) * chunk));
+}
+
+// Uniform random policy over a batch, a pure function of (seed, env i,
+// step t) whatever the thread count or the batch split: the action of env i
+// at step t comes from draw i / 2 of stream (seed, t) of domain
+// kRandomPolicyDomain, its high half for even i and its low half for odd i.
+// Two envs per 64-bit draw halve the generator's 64-bit multiplies, its
+// bottleneck; streams keyed by step (rather than by env, counting steps) need
+// one key per step, not a column of n keys read from memory every step.
 class RandomPolicy {
  public:
   explicit RandomPolicy(std::uint64_t seed) : seed_(seed) {}
@@ -66,54 +92,75 @@ class RandomPolicy {
   // actions[i] = uniform torque in [low, high) at step t, for i < n.
   template <class Real>
   void fill_continuous(Real* actions, std::size_t n, std::uint64_t t, double low, double high) const {
-    std::uint64_t x = stream_key(seed_, t, kRandomPolicyDomain) + kGoldenGamma;  // random_bits(key, i) = mix64(x)
+    const std::uint64_t key = stream_key(seed_, t, kRandomPolicyDomain);
     const float lo = static_cast<float>(low);
-    const float width = static_cast<float>(high - low);
-#pragma omp parallel for simd schedule(static) if (parallel : n >= 2 * kPolicyMinChunk) linear(x : kGoldenGamma)
-    for (std::size_t i = 0; i < n; ++i) {
-      const auto top24 = static_cast<std::int32_t>(mix64(x) >> 40);
-      actions[i] = static_cast<Real>(lo + width * (static_cast<float>(top24) * 0x1.0p-24f));
-      x += kGoldenGamma;
-    }
+    const float width = static_cast<float>(high - low) * 0x1.0p-24f;  // per unit of 24 random bits
+    const auto torque = [=](std::uint64_t bits24) {
+      return static_cast<Real>(lo + width * static_cast<float>(static_cast<std::int32_t>(bits24)));
+    };
+    for_policy_chunks(n, [=](std::size_t begin, std::size_t end) {  // begin is even
+      const std::size_t pairs = (end - begin) / 2;
+      Real* a = actions + begin;
+      std::uint64_t x = key + (begin / 2 + 1) * kGoldenGamma;  // random_bits(key, j) = mix64(x)
+#pragma omp simd linear(x : kGoldenGamma)
+      for (std::size_t j = 0; j < pairs; ++j) {
+        const std::uint64_t bits = mix64(x);
+        a[2 * j] = torque(bits >> 40);
+        a[2 * j + 1] = torque((bits >> 8) & 0xFFFFFF);
+        x += kGoldenGamma;
+      }
+      if ((end - begin) % 2) a[2 * pairs] = torque(mix64(x) >> 40);
+    });
   }
 
   // actions[i] = uniform index in [0, num_actions) at step t, for i < n, by
-  // Lemire's multiply-shift of the top 32 bits (bias below 2^-32 * num_actions).
+  // Lemire's multiply-shift of 32 random bits (bias below 2^-32 * num_actions).
   void fill_discrete(std::int32_t* actions, std::size_t n, std::uint64_t t, std::uint32_t num_actions) const {
-    std::uint64_t x = stream_key(seed_, t, kRandomPolicyDomain) + kGoldenGamma;  // random_bits(key, i) = mix64(x)
-#pragma omp parallel for simd schedule(static) if (parallel : n >= 2 * kPolicyMinChunk) linear(x : kGoldenGamma)
-    for (std::size_t i = 0; i < n; ++i) {
-      actions[i] = static_cast<std::int32_t>(((mix64(x) >> 32) * num_actions) >> 32);
-      x += kGoldenGamma;
-    }
+    const std::uint64_t key = stream_key(seed_, t, kRandomPolicyDomain);
+    const auto index = [=](std::uint64_t bits32) { return static_cast<std::int32_t>((bits32 * num_actions) >> 32); };
+    for_policy_chunks(n, [=](std::size_t begin, std::size_t end) {  // begin is even
+      const std::size_t pairs = (end - begin) / 2;
+      std::int32_t* a = actions + begin;
+      std::uint64_t x = key + (begin / 2 + 1) * kGoldenGamma;  // random_bits(key, j) = mix64(x)
+#pragma omp simd linear(x : kGoldenGamma)
+      for (std::size_t j = 0; j < pairs; ++j) {
+        const std::uint64_t bits = mix64(x);
+        a[2 * j] = index(bits >> 32);
+        a[2 * j + 1] = index(bits & 0xFFFFFFFF);
+        x += kGoldenGamma;
+      }
+      if ((end - begin) % 2) a[2 * pairs] = index(mix64(x) >> 32);
+    });
   }
 
  private:
   std::uint64_t seed_;
 };
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#pragma GCC pop_options
+#endif
 
-// Column bytes read and written per env-step on the measured path (see the
-// header comment for what is counted).
+// Column bytes read plus written per env-step on the measured path (see the
+// header comment).
 inline std::size_t bytes_per_env_step(EnvKind env, Precision precision) {
   const std::size_t r = precision == Precision::Double ? 8 : 4;  // one Real
-  const std::size_t flags = 2, counter = 4;
-  const std::size_t scan = flags;
+  const std::size_t step = 4, flags = 2;                         // episode_step, terminated + truncated
   if (env == EnvKind::Pendulum) {
-    const std::size_t policy = r;            // action written
-    const std::size_t prepass = r;           // action finiteness check
-    // read th, thdot, action, return, step (+ sin th from obs on the fast path);
-    // write th, thdot, 3 obs, reward, return, step, 2 flags
-    const std::size_t kernel_read = 4 * r + counter + (precision == Precision::Float ? r : 0);
-    const std::size_t kernel_write = 7 * r + counter + flags;
-    return policy + prepass + kernel_read + kernel_write + scan;
+    // read: action, th, thdot, episode_return, episode_step, flags (finish scan),
+    //       and on the fast path sin th from obs;
+    // write: action (policy), th, thdot, 3 obs, reward, episode_return, episode_step, flags
+    const std::size_t read = 4 * r + step + flags + (precision == Precision::Float ? r : 0);
+    const std::size_t write = 8 * r + step + flags;
+    return read + write;
   }
-  const std::size_t policy = 4;        // int32 action written
-  const std::size_t prepass = 4 + r;   // action read, torque written
-  // read torque, 4 state, return, step (+ 4 sin/cos from obs on the fast path);
-  // write 4 state, 6 obs, reward, return, step, 2 flags
-  const std::size_t kernel_read = 6 * r + counter + (precision == Precision::Float ? 4 * r : 0);
-  const std::size_t kernel_write = 12 * r + counter + flags;
-  return policy + prepass + kernel_read + kernel_write + scan;
+  // read: int32 action, torque, 4 state, episode_return, episode_step, flags,
+  //       and on the fast path sin/cos of both angles from obs;
+  // write: int32 action (policy), torque (look-up), 4 state, 6 obs, reward, episode_return,
+  //        episode_step, flags
+  const std::size_t action = 4;
+  const std::size_t read = action + 6 * r + step + flags + (precision == Precision::Float ? 4 * r : 0);
+  const std::size_t write = action + 13 * r + step + flags;
+  return read + write;
 }
 
 // One batch driven by the random policy: step() advances it by one env-step.
@@ -122,7 +169,6 @@ class EnvRunner {
   virtual ~EnvRunner() = default;
   // Fills the action column from the policy, then steps the batch once.
   virtual void step() = 0;
-  virtual std::size_t num_envs() const = 0;
 };
 
 namespace detail {
@@ -145,7 +191,6 @@ class PendulumRunner final : public EnvRunner {
     policy_.fill_continuous(actions_.data(), batch_.size(), t_++, space.low(), space.high());
     batch_.step(actions_.data());
   }
-  std::size_t num_envs() const override { return batch_.size(); }
 
  private:
   PendulumBatch<Real> batch_;
@@ -161,10 +206,10 @@ class AcrobotRunner final : public EnvRunner {
     stagger_episodes(batch_);
   }
   void step() override {
-    policy_.fill_discrete(actions_.data(), batch_.size(), t_++, static_cast<std::uint32_t>(batch_.action_space().num_actions()));
+    const auto num_actions = static_cast<std::uint32_t>(batch_.action_space().num_actions());
+    policy_.fill_discrete(actions_.data(), batch_.size(), t_++, num_actions);
     batch_.step(actions_.data());
   }
-  std::size_t num_envs() const override { return batch_.size(); }
 
  private:
   AcrobotBatch<Real> batch_;
@@ -176,8 +221,7 @@ class AcrobotRunner final : public EnvRunner {
 }  // namespace detail
 
 // A runner for (env, precision) with n envs under `seed`.
-inline std::unique_ptr<EnvRunner> make_env_runner(EnvKind env, Precision precision, std::size_t n,
-                                                  std::uint64_t seed) {
+inline std::unique_ptr<EnvRunner> make_env_runner(EnvKind env, Precision precision, std::size_t n, std::uint64_t seed) {
   if (env == EnvKind::Pendulum) {
     if (precision == Precision::Double) return std::make_unique<detail::PendulumRunner<double>>(n, seed);
     return std::make_unique<detail::PendulumRunner<float>>(n, seed);
@@ -277,8 +321,8 @@ inline std::vector<EnvBenchConfig> standard_env_bench_grid() {
   std::vector<EnvBenchConfig> grid;
   for (EnvKind env : {EnvKind::Pendulum, EnvKind::Acrobot})
     for (Precision precision : {Precision::Double, Precision::Float})
-      for (std::size_t n : {std::size_t{1}, std::size_t{16}, std::size_t{256}, std::size_t{4096},
-                            std::size_t{65536}, std::size_t{1048576}})
+      for (std::size_t n : {std::size_t{1}, std::size_t{16}, std::size_t{256}, std::size_t{4096}, std::size_t{65536},
+                            std::size_t{1048576}})
         for (int threads : {1, 2}) grid.push_back({env, precision, n, threads});
   return grid;
 }
@@ -286,8 +330,7 @@ inline std::vector<EnvBenchConfig> standard_env_bench_grid() {
 // Prints one line per result (env, precision, batch, threads, median and
 // range of env-steps/s, bytes per env-step, implied GB/s) under a header
 // naming the memcpy rate.
-inline void print_env_bench_table(std::ostream& os, const std::vector<EnvBenchResult>& results,
-                                  double memcpy_gbs) {
+inline void print_env_bench_table(std::ostream& os, const std::vector<EnvBenchResult>& results, double memcpy_gbs) {
   char line[200];
   std::snprintf(line, sizeof line, "memcpy 256 MiB: %.1f GB/s copied (%.1f GB/s read + write)\n", memcpy_gbs,
                 2 * memcpy_gbs);

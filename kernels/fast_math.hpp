@@ -2,31 +2,34 @@
 //
 // Plain C++ that GCC vectorises inside `#pragma omp simd` loops: no table, no
 // branch, no libm call. Method (Cephes/SLEEF style):
-//   1. Quadrant: j = nearest integer to x * 2/pi, by the 1.5 * 2^23 shift
+//   1. Symmetry: evaluate at |x|, give sin the sign of x (so sin(-x) = -sin x
+//      exactly, and sin(-0) = -0).
+//   2. Quadrant: j = nearest integer to |x| * 2/pi, by the 1.5 * 2^23 shift
 //      trick; the low two bits of the shifted float's bit pattern are j mod 4.
-//   2. Cody-Waite reduction r = x - j * pi/2 with pi/2 in three parts: x itself
-//      (exact in double) and pi/2 = kPio2Hi + kPio2Lo (+ 3.5e-27). kPio2Hi has
-//      33 significant bits, so j * kPio2Hi is exact for |j| < 2^20 and
-//      x - j * kPio2Hi is exact (Sterbenz); the one rounding left is at
-//      double precision. The subtraction runs in double because a float
-//      reduction cannot be accurate near the zeros of sin: for |x| <= 1000 the
-//      closest float to a multiple of pi/2 (x = 252.898209) leaves
-//      |r| = 4.2e-9, whose float ulp is 4.4e-16, so pi/2 must be carried to
-//      more than 60 bits with exact products -- beyond three float parts.
-//      Two float-to-double widenings and one narrowing per call are the cost.
-//   3. Minimax polynomials on [-pi/4, pi/4] (Cephes sinf/cosf coefficients),
+//   3. Cody-Waite reduction r = |x| - j pi/2, pi/2 in three parts. It must
+//      stay accurate near the zeros of sin: for |x| <= 1000 the float closest
+//      to a multiple of pi/2 (x = 252.898209) leaves |r| = 4.2e-9, whose float
+//      ulp is 4.4e-16, so pi/2 is carried to more than 60 bits and the first,
+//      large product must be exact.
+//      With FMA: pi/2 = kPio2F1 + kPio2F2 + kPio2F3 (floats, 72 bits). The
+//      fused |x| - j kPio2F1 is exact (the difference is a multiple of 2^-24
+//      below 1 in magnitude), and the two later steps round at the size of r.
+//      Without FMA (a product would round first): in double, with
+//      pi/2 = kPio2Hi + kPio2Lo; kPio2Hi has 33 significant bits, so
+//      j kPio2Hi is exact for j < 2^20 and |x| - j kPio2Hi is exact
+//      (Sterbenz), and the one rounding left is at double precision.
+//   4. Minimax polynomials on [-pi/4, pi/4] (Cephes sinf/cosf coefficients),
 //      evaluated in float: sin r = r + r^3 P(r^2), cos r = 1 - r^2/2 + r^4 Q(r^2).
-//   4. Quadrant select with integer bit operations: odd j swaps the two
+//   5. Quadrant select with integer bit operations: odd j swaps the two
 //      polynomials, bit 1 of j (sin) or of j + 1 (cos) flips the sign.
 // Accuracy: at most 2 ulp against the correctly rounded result for
-// |x| <= 1000 (tests/test_env_fast.cpp sweeps it), usable up to |x| < 2^20
-// (about 1.6e6), where j * kPio2Hi stays exact. NaN and +-inf give NaN. The
-// result does not depend on whether the compiler contracts a * b + c into a
-// fused multiply-add: every product in step 2 is exact, and the polynomial
-// error bound holds either way.
+// |x| <= 1000; both paths checked over every float of that range at 1.56 ulp
+// (tests/test_env_fast.cpp sweeps it). Usable up to |x| < 2^20 (about
+// 1.6e6), where the reductions stay exact. NaN and +-inf give NaN.
 #pragma once
 
 #include <bit>
+#include <cmath>
 #include <cstdint>
 
 namespace qshape::fast {
@@ -36,12 +39,28 @@ struct SinCos {
   float cos;
 };
 
+// a * b + c: fused (one rounding) where the target has FMA, two roundings
+// otherwise. The choice is made at compile time, so the vectorised and the
+// scalar code of one build round alike (implicit contraction could fuse a
+// product in one and not the other).
+template <class T>
+inline T mul_add(T a, T b, T c) {
+#if defined(__FMA__)
+  return std::fma(a, b, c);
+#else
+  return a * b + c;
+#endif
+}
+
 namespace detail {
 
 inline constexpr float kTwoOverPi = 0x1.45f306p-1f;
-inline constexpr float kRoundShift = 0x1.8p23f;            // 1.5 * 2^23: adding it rounds to an integer
-inline constexpr double kPio2Hi = 0x1.921fb544p+0;         // pi/2 to 33 bits
-inline constexpr double kPio2Lo = 0x1.0b4611a626331p-34;   // pi/2 - kPio2Hi, to double
+inline constexpr float kRoundShift = 0x1.8p23f;           // 1.5 * 2^23: adding it rounds to an integer
+inline constexpr float kPio2F1 = 0x1.921fb6p+0f;          // pi/2 to float
+inline constexpr float kPio2F2 = -0x1.777a5cp-25f;        // pi/2 - kPio2F1, to float
+inline constexpr float kPio2F3 = -0x1.ee59dap-50f;        // pi/2 - kPio2F1 - kPio2F2, to float
+inline constexpr double kPio2Hi = 0x1.921fb544p+0;        // pi/2 to 33 bits
+inline constexpr double kPio2Lo = 0x1.0b4611a626331p-34;  // pi/2 - kPio2Hi, to double
 inline constexpr float kSin1 = -1.6666654611e-1f;
 inline constexpr float kSin2 = 8.3321608736e-3f;
 inline constexpr float kSin3 = -1.9515295891e-4f;
@@ -59,21 +78,34 @@ inline float flip_sign(float x, std::uint32_t sign) {
   return std::bit_cast<float>(std::bit_cast<std::uint32_t>(x) ^ (sign & 0x80000000u));
 }
 
+// r = a - j pi/2 for a >= 0 and j = the integer nearest a 2/pi (step 3).
+inline float reduce_quadrant(float a, float j) {
+#if defined(__FMA__)
+  return std::fma(-j, kPio2F3, std::fma(-j, kPio2F2, std::fma(-j, kPio2F1, a)));
+#else
+  const double jd = j;
+  return static_cast<float>((static_cast<double>(a) - jd * kPio2Hi) - jd * kPio2Lo);
+#endif
+}
+
 }  // namespace detail
 
 // sin x and cos x, each within 2 ulp for |x| <= 1000 (one shared reduction).
+// Every product that meets a sum is an explicit mul_add, so the result does
+// not depend on the including file's -ffp-contract.
 inline SinCos sincos(float x) {
   using namespace detail;
-  const float shifted = x * kTwoOverPi + kRoundShift;
+  const std::uint32_t sign = std::bit_cast<std::uint32_t>(x) & 0x80000000u;  // sin is odd, cos even
+  const float a = std::fabs(x);
+  const float shifted = mul_add(a, kTwoOverPi, kRoundShift);
   const float j = shifted - kRoundShift;
   const std::uint32_t q = std::bit_cast<std::uint32_t>(shifted);  // low bits: j mod 4
-  const double jd = j;
-  const float r = static_cast<float>((static_cast<double>(x) - jd * kPio2Hi) - jd * kPio2Lo);
+  const float r = reduce_quadrant(a, j);
   const float r2 = r * r;
-  const float s = r + r * r2 * (kSin1 + r2 * (kSin2 + r2 * kSin3));
-  const float c = 1.0f - 0.5f * r2 + r2 * r2 * (kCos1 + r2 * (kCos2 + r2 * kCos3));
+  const float s = mul_add(r * r2, mul_add(mul_add(kSin3, r2, kSin2), r2, kSin1), r);
+  const float c = mul_add(r2 * r2, mul_add(mul_add(kCos3, r2, kCos2), r2, kCos1), mul_add(-0.5f, r2, 1.0f));
   const std::uint32_t odd = 0u - (q & 1u);
-  return {flip_sign(select_bits(odd, c, s), q << 30), flip_sign(select_bits(odd, s, c), (q + 1u) << 30)};
+  return {flip_sign(select_bits(odd, c, s), (q << 30) ^ sign), flip_sign(select_bits(odd, s, c), (q + 1u) << 30)};
 }
 
 // sin x within 2 ulp for |x| <= 1000.

@@ -1,13 +1,57 @@
-// Fast MLP kernels: Eigen GEMM for the products (single-threaded, see
-// EIGEN_DONT_PARALLELIZE in CMakeLists.txt), one packet pass for bias + ReLU.
+// Fast MLP kernels: Eigen GEMM for the products (GEMV rows for thin layers;
+// single-threaded, see EIGEN_DONT_PARALLELIZE in CMakeLists.txt), one packet
+// pass for bias + ReLU.
 #include "mlp_kernels.hpp"
 
+#include <algorithm>
+
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+
 namespace qshape::kernels {
+
+namespace {
+
+// Sets flush-to-zero and denormals-are-zero in MXCSR for its lifetime, then
+// restores the caller's control bits and keeps the sticky exception flags
+// raised meanwhile (no effect off x86).
+class FlushDenormals {
+ public:
+#if defined(__SSE__)
+  FlushDenormals() : saved_(_mm_getcsr()) { _mm_setcsr(saved_ | kFtz | kDaz); }
+  ~FlushDenormals() { _mm_setcsr((_mm_getcsr() & kFlags) | (saved_ & ~kFlags)); }
+#else
+  FlushDenormals() = default;
+#endif
+  FlushDenormals(const FlushDenormals&) = delete;
+  FlushDenormals& operator=(const FlushDenormals&) = delete;
+
+#if defined(__SSE__)
+ private:
+  static constexpr unsigned kFtz = 0x8000;  // MXCSR bit 15
+  static constexpr unsigned kDaz = 0x0040;  // MXCSR bit 6
+  static constexpr unsigned kFlags = 0x003F;  // MXCSR bits 0-5: sticky exception flags
+  unsigned saved_;
+#endif
+};
+
+// Layers with at most this many outputs (a Q-value or critic head) take one
+// GEMV per output row instead of a GEMM: the GEMM would pack the whole input
+// for a 48-row micro-kernel that so few rows cannot fill, and measures 2-4x
+// slower there (3 x 256 weights on a batch of 128).
+constexpr Eigen::Index kThinRows = 4;
+
+}  // namespace
 
 template <class Scalar>
 void dense_forward(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> x,
                    ConstVectorRef<Scalar> b, bool relu) {
-  y.noalias() = w * x;
+  if (w.rows() <= kThinRows) {
+    for (Eigen::Index i = 0; i < w.rows(); ++i) y.row(i).noalias() = w.row(i) * x;
+  } else {
+    y.noalias() = w * x;
+  }
   // Bias and ReLU in one pass, column by column (a replicate() expression
   // would cost a modulo per coefficient and no vectorisation). max(y, 0) with
   // y first returns y when y is NaN (std::max and the packet max agree on
@@ -24,11 +68,22 @@ void dense_forward(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef
 template <class Scalar>
 void dense_param_grad(MatrixRef<Scalar> dw, VectorRef<Scalar> db, ConstMatrixRef<Scalar> dy,
                       ConstMatrixRef<Scalar> x, bool accumulate) {
-  if (accumulate) {
+  if (dy.rows() <= kThinRows) {
+    for (Eigen::Index i = 0; i < dy.rows(); ++i) {
+      if (accumulate) {
+        dw.row(i).noalias() += dy.row(i) * x.transpose();
+      } else {
+        dw.row(i).noalias() = dy.row(i) * x.transpose();
+      }
+    }
+  } else if (accumulate) {
     dw.noalias() += dy * x.transpose();
-    db.noalias() += dy.rowwise().sum();
   } else {
     dw.noalias() = dy * x.transpose();
+  }
+  if (accumulate) {
+    db.noalias() += dy.rowwise().sum();
+  } else {
     db.noalias() = dy.rowwise().sum();
   }
 }
@@ -48,18 +103,23 @@ void dense_input_grad_relu(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, Const
 template <class Scalar>
 void adam_update(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoefficients& c, Eigen::Index n) {
   using Array = Eigen::Array<Scalar, Eigen::Dynamic, 1>;
-  Eigen::Map<Array> pa(p, n), ma(m, n), va(v, n);
-  Eigen::Map<const Array> ga(g, n);
   const auto beta1 = static_cast<Scalar>(c.beta1);
   const auto beta2 = static_cast<Scalar>(c.beta2);
   const auto one_minus_beta1 = static_cast<Scalar>(1.0 - c.beta1);
   const auto one_minus_beta2 = static_cast<Scalar>(1.0 - c.beta2);
+  const auto neg_step = static_cast<Scalar>(-c.step);
   const auto eps = static_cast<Scalar>(c.eps);
-  const auto neg_step = static_cast<Scalar>(-c.step_size);
-  const auto bc2_sqrt = static_cast<Scalar>(c.bias_correction2_sqrt);
-  ma = beta1 * ma + one_minus_beta1 * ga;
-  va = beta2 * va + one_minus_beta2 * ga * ga;
-  pa = pa + neg_step * ma / (va.sqrt() / bc2_sqrt + eps);
+  const FlushDenormals flush;
+  // Chunks of 512 keep the three passes over p, m, v, g inside L1.
+  constexpr Eigen::Index kChunk = 512;
+  for (Eigen::Index i = 0; i < n; i += kChunk) {
+    const Eigen::Index len = std::min(kChunk, n - i);
+    Eigen::Map<Array> pa(p + i, len), ma(m + i, len), va(v + i, len);
+    const Eigen::Map<const Array> ga(g + i, len);
+    ma = beta1 * ma + one_minus_beta1 * ga;
+    va = beta2 * va + one_minus_beta2 * ga * ga;
+    pa = pa + neg_step * ma / (va.sqrt() + eps);
+  }
 }
 
 #define QSHAPE_INSTANTIATE_MLP_KERNELS(S)                                                                 \

@@ -60,19 +60,30 @@ template <class Scalar>
 void dense_input_grad_relu_reference(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy,
                                      ConstMatrixRef<Scalar> x);
 
-// Per-step Adam coefficients, computed in double by the optimiser:
-// step_size = lr / (1 - beta1^t), bias_correction2_sqrt = sqrt(1 - beta2^t).
+// Per-step Adam coefficients, computed in double by the optimiser from the
+// step count t: step = lr * sqrt(1 - beta2^t) / (1 - beta1^t) and
+// eps = eps_user * sqrt(1 - beta2^t).
 struct AdamCoefficients {
   double beta1;
   double beta2;
+  double step;
   double eps;
-  double step_size;
-  double bias_correction2_sqrt;
 };
 
-// One Adam update over n parameters, in torch.optim.Adam's order of operations:
-// m = b1*m + (1-b1)*g; v = b2*v + (1-b2)*g*g;
-// p = p + (-step_size) * m / (sqrt(v) / bias_correction2_sqrt + eps).
+// One Adam update over n parameters:
+// m = b1*m + (1-b1)*g; v = b2*v + (1-b2)*g*g; p = p + (-step) * m / (sqrt(v) + eps).
+// With the coefficients above this is torch.optim.Adam's
+// p -= lr * m_hat / (sqrt(v_hat) + eps_user), m_hat = m / (1 - b1^t),
+// v_hat = v / (1 - b2^t), with both bias corrections folded into the scalars
+// (as torch's own capturable variant does), which costs one division per
+// parameter instead of two.
+// The fast kernel runs with denormals flushed to zero (MXCSR FTZ/DAZ, restored
+// on return): the moments of a unit that stopped receiving gradient decay
+// through the denormal range, where x86 arithmetic is about 4x slower per
+// element and makes Adam the dearest part of an update. A moment below
+// 1.2e-38 moves a parameter by less than 1.2e-37 * lr / eps_user (1.2e-29 * lr
+// for eps_user = 1e-8), so flushing it changes nothing unless |p| is itself
+// that small; the reference keeps IEEE denormals.
 template <class Scalar>
 void adam_update(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoefficients& c, Eigen::Index n);
 template <class Scalar>

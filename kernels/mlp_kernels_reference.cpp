@@ -63,13 +63,12 @@ void adam_update_reference(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, con
   const auto beta2 = static_cast<Scalar>(c.beta2);
   const auto one_minus_beta1 = static_cast<Scalar>(1.0 - c.beta1);
   const auto one_minus_beta2 = static_cast<Scalar>(1.0 - c.beta2);
+  const auto neg_step = static_cast<Scalar>(-c.step);
   const auto eps = static_cast<Scalar>(c.eps);
-  const auto neg_step = static_cast<Scalar>(-c.step_size);
-  const auto bc2_sqrt = static_cast<Scalar>(c.bias_correction2_sqrt);
   for (Eigen::Index i = 0; i < n; ++i) {
     m[i] = beta1 * m[i] + one_minus_beta1 * g[i];
     v[i] = beta2 * v[i] + one_minus_beta2 * g[i] * g[i];
-    p[i] = p[i] + neg_step * m[i] / (std::sqrt(v[i]) / bc2_sqrt + eps);
+    p[i] = p[i] + neg_step * m[i] / (std::sqrt(v[i]) + eps);
   }
 }
 

@@ -9,6 +9,7 @@
 #include "qshape/acrobot.hpp"
 #include "qshape/action_space.hpp"
 #include "qshape/pendulum.hpp"
+#include "qshape/task.hpp"
 
 namespace qshape {
 namespace {
@@ -225,6 +226,22 @@ TEST(Acrobot, TerminatesAtTheGoalWithRewardZero) {
 
 TEST(Acrobot, RejectsContinuousSpace) {
   EXPECT_ERROR_CONTAINS(AcrobotBatch<double>(1, 0, {}, ActionSpace::continuous({{-1, 1}})), "needs a discrete action space");
+}
+
+TEST(Task, BuiltinTasksHaveTheirTrueShapes) {
+  EXPECT_EQ(task_by_name("acrobot").action_space.num_actions(), 3u);
+  EXPECT_EQ(task_by_name("acrobot-restricted").action_space.num_actions(), 2u);
+  EXPECT_EQ(task_by_name("acrobot-expanded").action_space.num_actions(), 5u);
+  EXPECT_EQ(task_by_name("pendulum-restricted").action_space.describe(), "Box[0, 2]");
+  EXPECT_EQ(task_by_name("pendulum-disjoint").action_space.intervals().size(), 2u);
+  EXPECT_EQ(task_by_name("pendulum").obs_dim(), 3u);
+  EXPECT_EQ(task_by_name("acrobot").obs_dim(), 6u);
+}
+
+TEST(Task, UnknownNamesAreRefusedWithTheKnownOnes) {
+  EXPECT_ERROR_CONTAINS(task_by_name("cartpole"), "unknown task 'cartpole'; known tasks: acrobot, acrobot-restricted");
+  EXPECT_ERROR_CONTAINS(env_family_by_name("Pendulum-v0"), "unknown environment 'Pendulum-v0'");
+  EXPECT_EQ(env_family_by_name("pendulum"), EnvFamily::Pendulum);
 }
 
 }  // namespace

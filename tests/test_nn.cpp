@@ -10,6 +10,10 @@
 #include <string>
 #include <vector>
 
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+
 #include "mlp_kernels.hpp"
 #include "qshape/adam.hpp"
 #include "qshape/loss.hpp"
@@ -122,6 +126,12 @@ TEST(Mlp, CopiesOwnTheirArenas) {
   b.weight(0)(0, 0) += 1.0f;
   EXPECT_NE(a.weight(0)(0, 0), b.weight(0)(0, 0));
   EXPECT_NE(a.parameters().data(), b.parameters().data());
+}
+
+TEST(Mlp, EigenDoesNotThreadItsProducts) {
+  // EIGEN_DONT_PARALLELIZE (CMakeLists.txt) keeps every net single-threaded
+  // although the library links OpenMP.
+  EXPECT_EQ(Eigen::nbThreads(), 1);
 }
 
 // ---------------------------------------------------------------- init
@@ -410,8 +420,9 @@ TEST(MlpKernels, FastMatchesReference) {
 }
 
 TEST(MlpKernels, AdamFastMatchesReference) {
-  const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-8, 1e-3 / (1 - 0.9 * 0.9), std::sqrt(1 - 0.999 * 0.999)};
-  for (const Eigen::Index n : {1, 15, 16, 17, 100}) {
+  const double bc2_sqrt = std::sqrt(1 - 0.999 * 0.999);
+  const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3 * bc2_sqrt / (1 - 0.9 * 0.9), 1e-8 * bc2_sqrt};
+  for (const Eigen::Index n : {1, 15, 16, 17, 100, 511, 512, 513, 1500}) {
     Eigen::VectorXf p = random_matrix<float>(n, 1, 111), m = random_matrix<float>(n, 1, 112, 0.1);
     Eigen::VectorXf v = random_matrix<float>(n, 1, 113, 0.01).cwiseAbs();
     const Eigen::VectorXf g = random_matrix<float>(n, 1, 114);
@@ -422,6 +433,27 @@ TEST(MlpKernels, AdamFastMatchesReference) {
     EXPECT_LE((m - m_ref).cwiseAbs().maxCoeff(), 1e-7f) << n;
     EXPECT_LE((v - v_ref).cwiseAbs().maxCoeff(), 1e-8f) << n;
   }
+}
+
+TEST(MlpKernels, AdamFlushesDenormalMomentsAndRestoresTheFloatingPointMode) {
+  const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3, 1e-8};
+  const float tiny = std::numeric_limits<float>::denorm_min() * 1000;  // denormal
+  float p = 1.0f, m = tiny, v = tiny, g = 0.0f;
+  float p_ref = p, m_ref = m, v_ref = v;
+#if defined(__SSE__)
+  constexpr unsigned kControl = ~0x3Fu;  // MXCSR without the sticky exception flags
+  const unsigned mode = _mm_getcsr() & kControl;
+#endif
+  qshape::kernels::adam_update<float>(&p, &m, &v, &g, c, 1);
+#if defined(__SSE__)
+  EXPECT_EQ(_mm_getcsr() & kControl, mode);
+#endif
+  qshape::kernels::adam_update_reference<float>(&p_ref, &m_ref, &v_ref, &g, c, 1);
+  EXPECT_EQ(m, 0.0f);
+  EXPECT_EQ(v, 0.0f);
+  EXPECT_GT(m_ref, 0.0f);  // IEEE denormal arithmetic in the reference
+  EXPECT_EQ(p, p_ref);
+  EXPECT_EQ(p, 1.0f);
 }
 
 // ---------------------------------------------------------------- losses

@@ -30,9 +30,10 @@ class Adam {
 
   // One step, t <- t + 1: m = b1 m + (1-b1) g; v = b2 v + (1-b2) g^2;
   // params -= lr * m_hat / (sqrt(v_hat) + eps) with m_hat = m / (1 - b1^t),
-  // v_hat = v / (1 - b2^t), evaluated in torch's order (see adam_update in
-  // mlp_kernels.hpp). Throws std::invalid_argument unless params and grads
-  // both have parameter_count() entries.
+  // v_hat = v / (1 - b2^t) (bias corrections folded into two scalars, and
+  // denormal moments flushed to zero: see adam_update in mlp_kernels.hpp).
+  // Throws std::invalid_argument unless params and grads both have
+  // parameter_count() entries.
   void step(Eigen::Ref<Vector> params, const Eigen::Ref<const Vector>& grads);
 
   // Length of the moment arenas.

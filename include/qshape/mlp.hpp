@@ -95,8 +95,8 @@ class Mlp {
 
   // Training forward of x (input_size x B, B >= 1): returns the output
   // (output_size x B) and caches the activations for backward. The returned
-  // view, embedding() and input_gradient() live in the workspace and are
-  // valid until the next forward.
+  // view and embedding() live in the workspace and are valid until the next
+  // forward; throws std::invalid_argument for an x of another shape.
   ConstMatrixMap forward(const ConstMatrixRef& x);
   // Output of the last forward (output_size x B).
   ConstMatrixMap output() const;
@@ -111,8 +111,9 @@ class Mlp {
   // (output_size x B); see BackwardOptions. Throws std::logic_error before
   // any forward and std::invalid_argument for a d_output of another shape.
   void backward(const ConstMatrixRef& d_output, const BackwardOptions& options = {});
-  // dLoss/dInput (input_size x B) of the last backward with input_grad;
-  // throws std::logic_error if that backward did not compute it.
+  // dLoss/dInput (input_size x B) of the last backward, valid until the next
+  // forward or backward; throws std::logic_error unless the last backward
+  // since the last forward ran with input_grad.
   ConstMatrixMap input_gradient() const;
 
   // Inference forward without cache: out (output_size x B) = net(x) for x

@@ -100,9 +100,10 @@ struct NnBenchOptions {
 };
 
 // Times the large GEMM and the DQN updates of [6, 64, 64, 3] batch 32 and
-// [6, 256, 256, 3] batch 128; returns the GEMM first, then the updates, each
-// with gemm_gflops set. Throws std::invalid_argument for repetitions < 1 or
-// min_seconds < 0.
+// [6, 256, 256, 3] batch 128, taking turns within each repetition so that a
+// change in the machine's load hits all three alike; returns the GEMM first,
+// then the updates, each with gemm_gflops set. Throws std::invalid_argument
+// for repetitions < 1 or min_seconds < 0.
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options = {});
 
 }  // namespace qshape

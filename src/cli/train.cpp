@@ -1,10 +1,13 @@
-// qshape train --task T --algo dqn --preset P --seed S --steps N --out run.h5
+// qshape train --task T --algo dqn|td3|ddpg --preset P --seed S --steps N --out run.h5
 // qshape eval run.h5 --episodes K
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <limits>
 
 #include "commands.hpp"
+#include "qshape/actor_critic.hpp"
 #include "qshape/dqn.hpp"
 #include "qshape/run_file.hpp"
 #include "qshape/settings.hpp"
@@ -35,27 +38,85 @@ void print_progress(const Progress& p) {
                static_cast<long long>(p.episodes), p.recent_mean_return, rate, eta);
 }
 
-void run_train(const TrainOptions& o) {
-  const Task task = task_by_name(o.task);
-  if (o.algo != "dqn") throw std::invalid_argument("unknown algo '" + o.algo + "'; known algos: dqn");
-  DqnConfig config = dqn_preset(o.preset);
-  if (!o.config_file.empty()) DqnConfig::schema().apply(config, read_settings_file(o.config_file));
-  for (const auto& text : o.overrides) DqnConfig::schema().apply(config, {parse_setting_override(text)});
-  if (o.steps > 0) config.total_timesteps = o.steps;
+// Fails before training, not after it, if the run file cannot go to `out`.
+void check_out_path(const std::string& out) {
+  namespace fs = std::filesystem;
+  const fs::path path(out);
+  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
+  std::error_code error;
+  if (!fs::is_directory(directory, error))
+    throw std::invalid_argument("--out '" + out + "': directory '" + directory.string() + "' does not exist");
+  if (fs::is_directory(path, error)) throw std::invalid_argument("--out '" + out + "' is a directory");
+}
 
+// The preset, then the --config file, then the --set overrides, then --steps.
+template <class Config>
+Config configure(Config config, const TrainOptions& o) {
+  if (!o.config_file.empty()) Config::schema().apply(config, read_settings_file(o.config_file));
+  for (const auto& text : o.overrides) Config::schema().apply(config, {parse_setting_override(text)});
+  if (o.steps > 0) config.total_timesteps = o.steps;
+  return config;
+}
+
+void print_start(const TrainOptions& o, const Task& task, std::int64_t total_timesteps) {
   std::fprintf(stderr, "qshape train: %s on %s, preset %s, seed %llu, %lld steps\n", o.algo.c_str(), task.name.c_str(),
-               o.preset.c_str(), static_cast<unsigned long long>(o.seed),
-               static_cast<long long>(config.total_timesteps));
+               o.preset.c_str(), static_cast<unsigned long long>(o.seed), static_cast<long long>(total_timesteps));
+}
+
+void print_summary(const std::string& out, const TrainCurves& curves) {
+  const auto final_eval = return_stats(curves.evals.back().returns);
+  std::printf("%s: %lld steps, %zu episodes, %.1f s (%.0f steps/s); final greedy return %.2f +- %.2f over %zu episodes\n",
+              out.c_str(), static_cast<long long>(curves.steps), curves.episodes.size(), curves.wall_time,
+              curves.steps / curves.wall_time, final_eval.mean, final_eval.std, curves.evals.back().returns.size());
+}
+
+void train_dqn_run(const TrainOptions& o, const Task& task) {
+  const DqnConfig config = configure(dqn_preset(o.preset), o);
+  print_start(o, task, config.total_timesteps);
   const DqnRun run = train_dqn(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress});
   const RunInfo info{task.name, o.algo, "scratch", o.seed, DqnConfig::schema().to_toml(config)};
   write_run_file(o.out, info, run.curves, {{"q_network", &run.agent->q_network()}},
                  o.save_replay ? run.buffer.get() : nullptr);
-  const auto final_eval = return_stats(run.curves.evals.back().returns);
-  std::printf("%s: %lld steps, %zu episodes, %.1f s (%.0f steps/s); final greedy return %.2f +- %.2f over %zu episodes\n",
-              o.out.c_str(), static_cast<long long>(run.curves.steps), run.curves.episodes.size(),
-              run.curves.wall_time, run.curves.steps / run.curves.wall_time, final_eval.mean, final_eval.std,
-              run.curves.evals.back().returns.size());
+  print_summary(o.out, run.curves);
 }
+
+// The run file stores /model/actor and /model/critic_<i> (i < num_critics).
+void train_actor_critic_run(const TrainOptions& o, const Task& task) {
+  const ActorCriticConfig config = configure(actor_critic_preset(o.algo, o.preset), o);
+  if (config.algo != o.algo)
+    throw std::invalid_argument("setting algo = \"" + config.algo + "\" contradicts --algo " + o.algo);
+  print_start(o, task, config.total_timesteps);
+  const ActorCriticRun run =
+      train_actor_critic(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress});
+  const RunInfo info{task.name, o.algo, "scratch", o.seed, ActorCriticConfig::schema().to_toml(config)};
+  std::vector<std::string> names{"actor"};
+  for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
+  std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
+  for (std::size_t i = 0; i < run.agent->num_critics(); ++i) networks.push_back({names[i + 1], &run.agent->critic(i)});
+  write_run_file(o.out, info, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr);
+  print_summary(o.out, run.curves);
+}
+
+void run_train(const TrainOptions& o) {
+  const Task task = task_by_name(o.task);
+  check_out_path(o.out);
+  if (o.algo == "dqn")
+    train_dqn_run(o, task);
+  else if (o.algo == "td3" || o.algo == "ddpg")
+    train_actor_critic_run(o, task);
+  else
+    throw std::invalid_argument("unknown algo '" + o.algo + "'; known algos: dqn, td3, ddpg");
+}
+
+// The algo attribute of a run file ("" if it has none; load_run_model then
+// reports what is wrong with the file).
+std::string run_file_algo(const std::string& path) {
+  const auto root = h5::File::open(path).root();
+  return root.has_attr("algo") ? root.attr_string("algo") : std::string();
+}
+
+// A positive int64 (CLI::PositiveNumber would print its range as doubles).
+const CLI::Range kPositive(std::int64_t{1}, std::numeric_limits<std::int64_t>::max());
 
 }  // namespace
 
@@ -63,10 +124,10 @@ void add_train_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("train", "Train an agent on a task and write a run file (HDF5)");
   auto o = std::make_shared<TrainOptions>();
   cmd->add_option("--task", o->task, "task name")->capture_default_str();
-  cmd->add_option("--algo", o->algo, "algorithm: dqn")->capture_default_str();
+  cmd->add_option("--algo", o->algo, "algorithm: dqn, td3 or ddpg")->capture_default_str();
   cmd->add_option("--preset", o->preset, "settings preset (data/presets/<algo>/<preset>.toml)")->capture_default_str();
   cmd->add_option("--seed", o->seed, "seed of the run")->capture_default_str();
-  cmd->add_option("--steps", o->steps, "environment steps (overrides total_timesteps)")->check(CLI::PositiveNumber);
+  cmd->add_option("--steps", o->steps, "environment steps (overrides total_timesteps)")->check(kPositive);
   cmd->add_option("--out", o->out, "run file to write")->required();
   cmd->add_option("--config", o->config_file, "TOML file of settings applied over the preset")->check(CLI::ExistingFile);
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
@@ -81,12 +142,16 @@ void add_eval_command(CLI::App& app) {
   auto episodes = std::make_shared<std::int64_t>(100);
   auto seed = std::make_shared<std::uint64_t>(1'000'003);
   cmd->add_option("run", *path, "run file written by qshape train")->required();
-  cmd->add_option("--episodes", *episodes, "episodes, run as one batch")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--episodes", *episodes, "episodes, run as one batch")->check(kPositive)->capture_default_str();
   cmd->add_option("--seed", *seed, "seed of the evaluation batch")->capture_default_str();
   cmd->callback([=] {
-    const LoadedModel model = load_run_model(*path, "q_network");
+    // DQN runs act greedily with /model/q_network, actor-critic runs with
+    // /model/actor (no exploration noise).
+    const bool actor_critic = run_file_algo(*path) == "td3" || run_file_algo(*path) == "ddpg";
+    const LoadedModel model = load_run_model(*path, actor_critic ? "actor" : "q_network");
     const Task task = task_by_name(model.info.task);
-    const auto returns = evaluate_dqn(model.net, task, *episodes, *seed);
+    const auto returns = actor_critic ? evaluate_actor(model.net, task, *episodes, *seed)
+                                      : evaluate_dqn(model.net, task, *episodes, *seed);
     const auto s = return_stats(returns);
     std::printf("%s (%s on %s, seed %llu): %lld greedy episodes: mean %.2f std %.2f min %.2f max %.2f\n",
                 path->c_str(), model.info.algo.c_str(), task.name.c_str(),

@@ -88,15 +88,16 @@ void AcrobotBatch<Real>::step(const std::int32_t* actions) {
   std::atomic<bool> invalid{false};
   Real* torque_out = torque_.data();
   detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
-    // Local base pointers: through the closure GCC would gather.
+    // Locals: read through the closure, GCC would gather them in every lane.
     const std::int32_t* index = actions;
     const Real* lookup = table;
     Real* out = torque_out;
+    const std::uint32_t count = num_actions;
     unsigned bad_chunk = 0;
 #pragma omp simd reduction(| : bad_chunk)
     for (std::size_t i = begin; i < end; ++i) {
       const auto a = static_cast<std::uint32_t>(index[i]);
-      const bool bad = a >= num_actions;
+      const bool bad = a >= count;
       bad_chunk |= bad;
       out[i] = lookup[bad ? 0 : a];
     }

@@ -65,12 +65,11 @@ void Adam<Scalar>::step(Eigen::Ref<Vector> params, const Eigen::Ref<const Vector
   }
   ++t_;
   const auto t = static_cast<double>(t_);
-  kernels::AdamCoefficients c{};
-  c.beta1 = options_.beta1;
-  c.beta2 = options_.beta2;
-  c.eps = options_.eps;
-  c.step_size = options_.lr / (1.0 - std::pow(options_.beta1, t));
-  c.bias_correction2_sqrt = std::sqrt(1.0 - std::pow(options_.beta2, t));
+  const double bias_correction1 = 1.0 - std::pow(options_.beta1, t);
+  const double bias_correction2_sqrt = std::sqrt(1.0 - std::pow(options_.beta2, t));
+  const kernels::AdamCoefficients c{options_.beta1, options_.beta2,
+                                    options_.lr * bias_correction2_sqrt / bias_correction1,
+                                    options_.eps * bias_correction2_sqrt};
   kernels::adam_update<Scalar>(params.data(), m_.data(), v_.data(), grads.data(), c, parameter_count());
 }
 

@@ -251,7 +251,10 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       // SB3 _on_step: target update and exploration schedule.
       if (++n_calls % target_every == 0) agent.update_target();
       exploration_rate = dqn_exploration_rate(c, static_cast<double>(num_timesteps) / c.total_timesteps);
-      if (num_timesteps >= next_eval) {
+      // Periodic evaluations (SB3 EvalCallback: before this phase's
+      // training); the one at the end of the run is left to the final
+      // evaluation below, so that it is of the final network.
+      if (num_timesteps >= next_eval && num_timesteps < c.total_timesteps) {
         evaluate();
         next_eval += c.eval_freq;
       }
@@ -270,7 +273,8 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       report();
     }
   }
-  if (curves.evals.empty() || curves.evals.back().step != num_timesteps) evaluate();
+  // The final evaluation, after the last training phase: of the network the run returns (and saves).
+  evaluate();
   curves.steps = num_timesteps;
   curves.wall_time = seconds_since_start();
   report();

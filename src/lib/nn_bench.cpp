@@ -25,26 +25,25 @@ void fill_uniform(Eigen::Ref<Eigen::MatrixXf> m, RandomStream& rng, double low, 
   }
 }
 
-// Median thread CPU time in seconds of one call of run(), over `repetitions`
-// timings of at least min_seconds each (after one untimed warm-up call).
+// Thread CPU seconds per call of c.run() over calls lasting at least
+// min_seconds in total.
 template <class Case>
-double median_seconds(Case& c, int repetitions, double min_seconds) {
-  std::vector<double> per_call;
-  c.run();
-  for (int r = 0; r < repetitions; ++r) {
-    std::int64_t calls = 0;
-    const double start = thread_cpu_seconds();
-    double elapsed = 0.0;
-    do {
-      c.run();
-      ++calls;
-      elapsed = thread_cpu_seconds() - start;
-    } while (elapsed < min_seconds);
-    per_call.push_back(elapsed / static_cast<double>(calls));
-  }
-  std::sort(per_call.begin(), per_call.end());
-  const std::size_t n = per_call.size();
-  return n % 2 ? per_call[n / 2] : 0.5 * (per_call[n / 2 - 1] + per_call[n / 2]);
+double seconds_per_call(Case& c, double min_seconds) {
+  std::int64_t calls = 0;
+  const double start = thread_cpu_seconds();
+  double elapsed = 0.0;
+  do {
+    c.run();
+    ++calls;
+    elapsed = thread_cpu_seconds() - start;
+  } while (elapsed < min_seconds);
+  return elapsed / static_cast<double>(calls);
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 }  // namespace
@@ -126,16 +125,27 @@ std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {
     throw std::invalid_argument("run_nn_bench: repetitions " + std::to_string(options.repetitions) +
                                 " must be >= 1 and min_seconds " + std::to_string(options.min_seconds) + " >= 0");
   }
-  std::vector<NnBenchResult> results;
   GemmBench gemm(options.gemm_size);
-  const double gemm_seconds = median_seconds(gemm, options.repetitions, options.min_seconds);
+  DqnUpdateBench small({6, 64, 64, 3}, 32);
+  DqnUpdateBench large({6, 256, 256, 3}, 128);
+  // The cases take turns within each repetition, so that a change in the
+  // machine's load affects the GEMM and the updates alike.
+  std::vector<double> gemm_s, small_s, large_s;
+  gemm.run();
+  small.run();
+  large.run();
+  for (int r = 0; r < options.repetitions; ++r) {
+    gemm_s.push_back(seconds_per_call(gemm, options.min_seconds));
+    small_s.push_back(seconds_per_call(small, options.min_seconds));
+    large_s.push_back(seconds_per_call(large, options.min_seconds));
+  }
+  const double gemm_seconds = median(gemm_s);
   const double gemm_gflops = gemm.flops() / gemm_seconds * 1e-9;
+  std::vector<NnBenchResult> results;
   results.push_back({gemm.name(), gemm_seconds * 1e6, gemm_gflops, gemm_gflops});
-  const std::pair<std::vector<Eigen::Index>, Eigen::Index> cases[] = {{{6, 64, 64, 3}, 32}, {{6, 256, 256, 3}, 128}};
-  for (const auto& [sizes, batch] : cases) {
-    DqnUpdateBench update(sizes, batch);
-    const double seconds = median_seconds(update, options.repetitions, options.min_seconds);
-    results.push_back({update.name(), seconds * 1e6, update.flops() / seconds * 1e-9, gemm_gflops});
+  for (const auto& [update, times] : {std::pair{&small, &small_s}, std::pair{&large, &large_s}}) {
+    const double seconds = median(*times);
+    results.push_back({update->name(), seconds * 1e6, update->flops() / seconds * 1e-9, gemm_gflops});
   }
   return results;
 }

@@ -78,7 +78,7 @@ void PendulumBatch<Real>::step(const Real* actions) {
   // vectorised pass (an integer OR reduction).
   std::atomic<bool> non_finite{false};
   detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
-    const Real* a = actions;  // a local base pointer: through the closure GCC would gather
+    const Real* a = actions;  // a local: read through the closure, GCC would gather it
     unsigned bad = 0;
 #pragma omp simd reduction(| : bad)
     for (std::size_t i = begin; i < end; ++i) bad |= !(std::abs(a[i]) <= std::numeric_limits<Real>::max());
