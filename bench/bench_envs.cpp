@@ -45,8 +45,8 @@ BENCHMARK(BM_EnvStep)
     ->Repetitions(5)
     ->Unit(benchmark::kMicrosecond);
 
-// memcpy of 256 MiB on one thread: bytes_per_second counts bytes copied,
-// traffic_GB_per_s bytes read + written.
+// memcpy of 256 MiB on one thread: copy_GB_per_s counts bytes copied,
+// traffic_GB_per_s bytes read + written (10^9 bytes per GB).
 void BM_Memcpy(benchmark::State& state) {
   const auto bytes = static_cast<std::size_t>(state.range(0));
   std::vector<char> src(bytes, 1), dst(bytes, 0);
@@ -57,7 +57,7 @@ void BM_Memcpy(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   const auto copied = static_cast<double>(state.iterations()) * static_cast<double>(bytes);
-  state.SetBytesProcessed(static_cast<std::int64_t>(copied));
+  state.counters["copy_GB_per_s"] = benchmark::Counter(copied * 1e-9, benchmark::Counter::kIsRate);
   state.counters["traffic_GB_per_s"] = benchmark::Counter(2 * copied * 1e-9, benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_Memcpy)->Arg(256 << 20)->UseRealTime()->Repetitions(5)->Unit(benchmark::kMillisecond);

@@ -4,13 +4,12 @@
 // explicit form reads as a fraction of the GEMM rate and the folded one as a
 // fraction of the copy rate. Run with
 //   bench_potential --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
-// (`qshape bench potential` prints the same grid as one table).
+// (run_potential_benchmark in the same header, meant for `qshape bench
+// potential`, times the same grid and prints it as one table).
 #include <benchmark/benchmark.h>
 
-#include <cstdint>
-#include <cstring>
+#include <cstddef>
 #include <memory>
-#include <vector>
 
 #include "potential_benchmark.hpp"
 
@@ -20,8 +19,9 @@ using qshape::bench::PotentialBenchCase;
 using qshape::bench::PotentialBenchSet;
 using qshape::bench::PotentialForm;
 
-// The set of the last (|Z|, d) asked for: the grid varies B fastest, so each
-// set is built once per form instead of once per run of a benchmark.
+// The set of the last (|Z|, d) asked for: the grid varies B fastest (Google
+// Benchmark's ArgsProduct varies its first list fastest), so each set is
+// built once per form instead of once per run of a benchmark.
 PotentialBenchSet& bench_set(Eigen::Index set_size, Eigen::Index dim) {
   static std::unique_ptr<PotentialBenchSet> set;
   if (!set || set->set_size() != set_size || set->dim() != dim) {
@@ -42,10 +42,10 @@ double timed_loop(benchmark::State& state, Case& c) {
   return qshape::thread_cpu_seconds() - start;
 }
 
-// Args: |Z|, d, B. Counters: queries_per_s, and GFLOPS (explicit) or GBps
+// Args: B, d, |Z|. Counters: queries_per_s, and GFLOPS (explicit) or GBps
 // (folded, Zq bytes read).
 void BM_Potential(benchmark::State& state, PotentialForm form) {
-  const Eigen::Index set_size = state.range(0), dim = state.range(1), batch = state.range(2);
+  const Eigen::Index batch = state.range(0), dim = state.range(1), set_size = state.range(2);
   PotentialBenchCase c(bench_set(set_size, dim), form, batch, 0);
   const double seconds = timed_loop(state, c);
   const auto calls = static_cast<double>(state.iterations());
@@ -57,8 +57,9 @@ void BM_Potential(benchmark::State& state, PotentialForm form) {
   }
 }
 
+// The B x d x |Z| grid of the potential benchmarks, B varying fastest.
 void grid(benchmark::internal::Benchmark* b) {
-  b->ArgNames({"Z", "d", "B"})->ArgsProduct({{2000, 5000, 50000}, {64, 256, 300}, {1, 32, 256, 4096}});
+  b->ArgNames({"B", "d", "Z"})->ArgsProduct({{1, 32, 256, 4096}, {64, 256, 300}, {2000, 5000, 50000}});
   b->MinTime(0.05)->Unit(benchmark::kMicrosecond);
 }
 BENCHMARK_CAPTURE(BM_Potential, explicit, PotentialForm::Explicit)->Apply(grid);
@@ -72,16 +73,11 @@ void BM_Gemm(benchmark::State& state) {
 }
 BENCHMARK(BM_Gemm)->Arg(2048)->Unit(benchmark::kMillisecond);
 
-// bytes_per_second: bytes copied by memcpy of n bytes (the traffic, read + write, is twice that).
+// Counter: GBps copied by memcpy of n bytes (the traffic, read + write, is twice that).
 void BM_Memcpy(benchmark::State& state) {
-  const auto bytes = static_cast<std::size_t>(state.range(0));
-  std::vector<char> src(bytes, 1), dst(bytes, 0);
-  for (auto _ : state) {
-    std::memcpy(dst.data(), src.data(), bytes);
-    benchmark::DoNotOptimize(dst.data());
-    benchmark::ClobberMemory();
-  }
-  state.SetBytesProcessed(static_cast<std::int64_t>(bytes) * state.iterations());
+  qshape::bench::MemcpyBench copy(static_cast<std::size_t>(state.range(0)));
+  const double seconds = timed_loop(state, copy);
+  state.counters["GBps"] = static_cast<double>(copy.bytes()) * static_cast<double>(state.iterations()) / seconds * 1e-9;
 }
 BENCHMARK(BM_Memcpy)->Arg(256 << 20)->Unit(benchmark::kMillisecond);
 

@@ -31,7 +31,7 @@
 #include <string>
 #include <vector>
 
-#include "env_benchmark.hpp"
+#include "env_benchmark.hpp"  // median
 #include "qshape/nn_bench.hpp"
 #include "qshape/potential.hpp"
 #include "qshape/rng.hpp"

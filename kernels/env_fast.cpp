@@ -21,17 +21,24 @@
 // angle-sum identities, and one division per derivative evaluation instead
 // of three.
 //
-// Two per-file compiler settings, as pragmas ahead of every include so that
-// the inlined headers share them:
+// Two per-file compiler settings (GCC; clang gets the first), as pragmas
+// ahead of every include so that the inlined headers share them:
 //  - fp-contract=off: implicit contraction of a * b + c is decided per code
 //    path, and GCC fused one product in the vector loop but not in its scalar
 //    epilogue, so an env's result depended on its lane position and hence on
 //    the batch size. The fusions are explicit (fast::mul_add) instead, the
 //    same in every path. No other floating-point semantics change.
 //  - prefer-vector-width=512: GCC's tuning for this CPU family defaults to
-//    256-bit vectors; 512-bit ones run these loops about 15% faster.
+//    256-bit vectors; with 512-bit ones the Pendulum step runs 1.4x and the
+//    Acrobot step 1.5x faster (AVX-512 machine of the benchmark).
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
 #pragma GCC optimize("fp-contract=off")
+#if defined(__x86_64__)
 #pragma GCC target("prefer-vector-width=512")
+#endif
+#endif
 
 #include <algorithm>
 #include <cmath>

@@ -1,12 +1,9 @@
 // Fast potential kernels: the blocked explicit form on Eigen's float GEMM
-// (single-threaded, see EIGEN_DONT_PARALLELIZE in CMakeLists.txt) and the
-// folded form as one `#pragma omp simd` pass over the query columns.
-//
-// prefer-vector-width=512 (ahead of every include, as in env_fast.cpp): GCC's
-// tuning for this CPU family defaults to 256-bit vectors for the loops it
-// vectorises itself; Eigen's own kernels use 512-bit ones either way.
-#pragma GCC target("prefer-vector-width=512")
-
+// (single-threaded, see EIGEN_DONT_PARALLELIZE in CMakeLists.txt) with
+// hand-vectorised weighted column sums, and the folded form as one
+// hand-vectorised pass over the query columns. The vectors are GCC vector
+// extensions of sixteen floats: the summation order is written out, the same
+// on every target, and the compiler maps it onto the widest registers there.
 #include <algorithm>
 #include <bit>
 #include <cmath>
@@ -25,41 +22,10 @@ namespace {
 
 std::string shape(Index rows, Index cols) { return std::to_string(rows) + " x " + std::to_string(cols); }
 
-// Makes m at least rows x cols (contents are not kept when it grows).
-void grow(Eigen::MatrixXf& m, Index rows, Index cols) {
-  if (m.rows() < rows || m.cols() < cols) m.resize(std::max(m.rows(), rows), std::max(m.cols(), cols));
-}
-
-// sums[j] += sum_i s[j * ld + i] * q[i] in double, for the nb columns j
-// (nz entries each, column stride ld) of a similarity block; q (nz).
-void add_weighted_column_sums(double* sums, const float* s, Index ld, const float* q, Index nz, Index nb) {
-  Index j = 0;
-  for (; j + 4 <= nb; j += 4) {
-    const float* s0 = s + j * ld;
-    const float* s1 = s0 + ld;
-    const float* s2 = s1 + ld;
-    const float* s3 = s2 + ld;
-    double a0 = 0, a1 = 0, a2 = 0, a3 = 0;
-#pragma omp simd reduction(+ : a0, a1, a2, a3)
-    for (Index i = 0; i < nz; ++i) {
-      const double qi = q[i];
-      a0 += static_cast<double>(s0[i]) * qi;
-      a1 += static_cast<double>(s1[i]) * qi;
-      a2 += static_cast<double>(s2[i]) * qi;
-      a3 += static_cast<double>(s3[i]) * qi;
-    }
-    sums[j] += a0;
-    sums[j + 1] += a1;
-    sums[j + 2] += a2;
-    sums[j + 3] += a3;
-  }
-  for (; j < nb; ++j) {
-    const float* s0 = s + j * ld;
-    double a0 = 0;
-#pragma omp simd reduction(+ : a0)
-    for (Index i = 0; i < nz; ++i) a0 += static_cast<double>(s0[i]) * static_cast<double>(q[i]);
-    sums[j] += a0;
-  }
+// Makes v at least n long (contents are not kept when it grows).
+template <class Vector>
+void grow(Vector& v, Index n) {
+  if (v.size() < n) v.resize(n);
 }
 
 // <z, w> / ||z|| from the dot and the squared norm; 0 for a zero query.
@@ -67,8 +33,7 @@ float folded_ratio(float dot, float squared_norm) {
   return squared_norm > 0.0f ? dot / std::sqrt(squared_norm) : 0.0f;
 }
 
-// Sixteen float lanes (GCC vector extension: one AVX-512 register here, split
-// into narrower registers on other targets, same arithmetic everywhere).
+// Sixteen float lanes (one AVX-512 register here).
 constexpr Index kLanes = 16;
 typedef float Lanes __attribute__((vector_size(kLanes * sizeof(float))));
 typedef std::int32_t LaneBits __attribute__((vector_size(kLanes * sizeof(float))));
@@ -121,6 +86,72 @@ Lanes sum_lanes_of_eight(Lanes a0, Lanes a1, Lanes a2, Lanes a3, Lanes a4, Lanes
 #undef QSHAPE_UPPER_2
 #undef QSHAPE_HALVES_1
 #undef QSHAPE_UPPER_1
+}
+
+// Eight double lanes.
+typedef double DoubleLanes __attribute__((vector_size(8 * sizeof(double))));
+
+// Lanes 0..7 of v plus lanes 8..15, in double.
+DoubleLanes halves_in_double(Lanes v) {
+  return __builtin_convertvector(__builtin_shufflevector(v, v, 0, 1, 2, 3, 4, 5, 6, 7), DoubleLanes) +
+         __builtin_convertvector(__builtin_shufflevector(v, v, 8, 9, 10, 11, 12, 13, 14, 15), DoubleLanes);
+}
+
+// The sum of the eight lanes of v.
+double sum_lanes(DoubleLanes v) {
+  const DoubleLanes a = v + __builtin_shufflevector(v, v, 4, 5, 6, 7, 0, 1, 2, 3);
+  const DoubleLanes b = a + __builtin_shufflevector(a, a, 2, 3, 0, 1, 2, 3, 0, 1);
+  return b[0] + b[1];
+}
+
+// Rows of a similarity column whose products meet in float before double.
+constexpr Index kFloatGroup = 4 * kLanes;
+
+// out[c] = sum_i s_c[i] q[i] for the four columns s_c (nz entries each) and
+// q (nz): per lane, four products are summed in float (fused multiply-adds),
+// and those partial sums accumulate in double; rows past the last whole
+// group of kFloatGroup are summed in double.
+void weighted_sums_four(double (&out)[4], const float* s0, const float* s1, const float* s2, const float* s3,
+                        const float* q, Index nz) {
+  DoubleLanes acc0 = {}, acc1 = {}, acc2 = {}, acc3 = {};
+  const auto partial = [](const float* s, Lanes q0, Lanes q1, Lanes q2, Lanes q3) {
+    return load_lanes(s) * q0 + load_lanes(s + kLanes) * q1 + load_lanes(s + 2 * kLanes) * q2 +
+           load_lanes(s + 3 * kLanes) * q3;
+  };
+  Index i = 0;
+  for (; i + kFloatGroup <= nz; i += kFloatGroup) {
+    const Lanes q0 = load_lanes(q + i), q1 = load_lanes(q + i + kLanes);
+    const Lanes q2 = load_lanes(q + i + 2 * kLanes), q3 = load_lanes(q + i + 3 * kLanes);
+    acc0 += halves_in_double(partial(s0 + i, q0, q1, q2, q3));
+    acc1 += halves_in_double(partial(s1 + i, q0, q1, q2, q3));
+    acc2 += halves_in_double(partial(s2 + i, q0, q1, q2, q3));
+    acc3 += halves_in_double(partial(s3 + i, q0, q1, q2, q3));
+  }
+  double rest0 = 0, rest1 = 0, rest2 = 0, rest3 = 0;
+  for (; i < nz; ++i) {
+    const double qi = q[i];
+    rest0 += static_cast<double>(s0[i]) * qi;
+    rest1 += static_cast<double>(s1[i]) * qi;
+    rest2 += static_cast<double>(s2[i]) * qi;
+    rest3 += static_cast<double>(s3[i]) * qi;
+  }
+  out[0] = sum_lanes(acc0) + rest0;
+  out[1] = sum_lanes(acc1) + rest1;
+  out[2] = sum_lanes(acc2) + rest2;
+  out[3] = sum_lanes(acc3) + rest3;
+}
+
+// sums[j] += sum_i s[j * ld + i] q[i] for the nb columns j (nz entries each,
+// column stride ld) of a similarity block, and q (nz); four columns at a
+// time, a short last group repeating its last column in the spare slots.
+void add_weighted_column_sums(double* sums, const float* s, Index ld, const float* q, Index nz, Index nb) {
+  for (Index j = 0; j < nb; j += 4) {
+    const Index count = std::min<Index>(4, nb - j);
+    const auto column = [&](Index c) { return s + (j + std::min(c, count - 1)) * ld; };
+    double out[4];
+    weighted_sums_four(out, column(0), column(1), column(2), column(3), q, nz);
+    for (Index c = 0; c < count; ++c) sums[j + c] += out[c];
+  }
 }
 
 // The d-entry vectors of the folded form cut into lanes: `full` entries in
@@ -253,21 +284,20 @@ void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const 
   // similarity budget.
   const Index query_block = std::min(batch, kPotentialQueryBlock);
   const Index z_block = std::min(set_size, std::max<Index>(1, kPotentialSimilarityFloats / query_block));
-  grow(scratch.unit_queries, d, query_block);
-  grow(scratch.similarity, z_block, query_block);
-  if (scratch.sums.size() < query_block) scratch.sums.resize(query_block);
-  const Index similarity_stride = scratch.similarity.rows();
+  grow(scratch.unit_queries, d * query_block);
+  grow(scratch.similarity, z_block * query_block);
+  grow(scratch.sums, query_block);
   double* sums = scratch.sums.data();  // query_block
   for (Index j0 = 0; j0 < batch; j0 += query_block) {
     const Index nb = std::min(query_block, batch - j0);
-    auto unit_queries = scratch.unit_queries.topLeftCorner(d, nb);  // d x nb
+    Eigen::Map<Eigen::MatrixXf> unit_queries(scratch.unit_queries.data(), d, nb);  // d x nb
     normalize_columns(unit_queries, queries.middleCols(j0, nb));
     std::fill_n(sums, nb, 0.0);
     for (Index i0 = 0; i0 < set_size; i0 += z_block) {
       const Index nz = std::min(z_block, set_size - i0);
-      auto similarity = scratch.similarity.topLeftCorner(nz, nb);  // nz x nb: cos(e_i, z_j)
+      Eigen::Map<Eigen::MatrixXf> similarity(scratch.similarity.data(), nz, nb);  // nz x nb: cos(e_i, z_j)
       similarity.noalias() = unit_embeddings.middleCols(i0, nz).transpose() * unit_queries;
-      add_weighted_column_sums(sums, similarity.data(), similarity_stride, values.data() + i0, nz, nb);
+      add_weighted_column_sums(sums, similarity.data(), nz, values.data() + i0, nz, nb);
     }
     for (Index j = 0; j < nb; ++j) phi[j0 + j] = static_cast<float>(sums[j] / static_cast<double>(set_size));
   }

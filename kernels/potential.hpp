@@ -4,18 +4,20 @@
 // (potential_reference.cpp), which the tests check both against.
 //
 // Outputs come first, then inputs. Every kernel throws std::invalid_argument
-// for |Z| = 0 or mismatched shapes (check_potential_set, check_potential_queries), and is a no-op
-// for an empty batch (B = 0).
+// for |Z| = 0 or mismatched shapes (check_potential_set,
+// check_potential_queries), and is a no-op for an empty batch (B = 0).
 //
-// Error bounds (u = 2^-24, S = sum_i |q_i| / |Z|, gamma_d = d u / (1 - d u),
+// Error bounds (u = 2^-24, S = sum_i |q_i| / |Z|, gamma_n = n u / (1 - n u),
 // first order in u; "exact" means exact arithmetic on the float inputs):
 //  - normalize_columns rounds each x_k / ||x|| from double once, so a unit
 //    column has componentwise relative error <= u (+ d 2^-53).
 //  - explicit: a cosine is a float dot of two such unit columns, error
 //    <= gamma_d sum_k |u_k v_k| + 2u <= (d + 2) u (Cauchy-Schwarz:
-//    sum_k |u_k v_k| <= 1), whatever order the GEMM sums in. The weighted sum
-//    over Z runs in double (error about |Z| 2^-53 S, negligible) and the final
-//    rounding adds u |Phi| <= u S: in all <= (d + 4) u S.
+//    sum_k |u_k v_k| <= 1), whatever order the GEMM sums in. In the weighted
+//    sum over Z, groups of four products s_i q_i meet in float (<= 4u of
+//    their absolute sum) and the groups accumulate in double (about
+//    |Z| 2^-53 S, negligible); the final rounding adds u |Phi| <= u S: in all
+//    <= (d + 8) u S.
 //  - folded: w is rounded once from double (|w^ - w| <= u |w| componentwise).
 //    The float dot <z, w^> errs by <= (d + 1) u ||z|| ||w||, and ||z|| from
 //    the float sum of squares, sqrt and the division by <= (d/2 + 2) u
@@ -54,7 +56,8 @@ void fold_potential_weights(Eigen::Ref<Eigen::VectorXf> w, const Eigen::Ref<cons
 // phi (B) = normalize_cols(Zq)^T (B x d) . unit_e (d x |Z|) . q (|Z|) / |Z|,
 // where unit_e = normalize_columns(E): blocks of kPotentialQueryBlock query
 // columns times blocks of Z, one float GEMM per block pair into
-// scratch.similarity, whose q-weighted column sums accumulate in double.
+// scratch.similarity, whose q-weighted column sums accumulate in double
+// (four products at a time summed in float first).
 void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
                         const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings,
                         const Eigen::Ref<const Eigen::VectorXf>& values, PotentialScratch& scratch);

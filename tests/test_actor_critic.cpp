@@ -699,19 +699,21 @@ int threads_in_a_parallel_region() {
 }
 
 TEST(ActorCriticDeterminism, OneAndTwoThreadsGiveBitIdenticalRuns) {
-  // 8192 envs: two chunks of 4096 (kMinChunk in src/lib/pendulum.cpp), so with
-  // two threads each thread steps half of the batch, in training and in the
-  // final 8192-episode evaluation. Few vector steps: on a loaded machine every
-  // parallel region can cost a time slice.
+  // 4160 envs: chunks of 4096 and 64 (kMinChunk = 4096 in src/lib/pendulum.cpp,
+  // chunks start on multiples of 64), so with two threads each steps its own
+  // part of the batch, in training and in the final 4160-episode evaluation.
+  // Few vector steps: on a loaded machine every parallel region can cost a
+  // time slice.
+  const std::int64_t n = 4160;
   ActorCriticConfig c = tiny_config();
-  c.n_envs = 8192;
-  c.total_timesteps = 8192 * 24;
-  c.learning_starts = 8192 * 8;
+  c.n_envs = n;
+  c.total_timesteps = n * 24;
+  c.learning_starts = n * 8;
   c.buffer_size = 100'000;
   c.gradient_steps = 2;
   c.action_noise = "normal";
   c.eval_freq = 0;
-  c.eval_episodes = 8192;
+  c.eval_episodes = n;
   const auto run_with = [&](int threads) {
     ThreadCount scope(threads);
     if (threads_in_a_parallel_region() != threads) return ActorCriticRun{};

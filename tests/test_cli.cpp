@@ -12,7 +12,6 @@
 #include <fstream>
 #include <map>
 #include <memory>
-#include <regex>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -348,14 +347,17 @@ TEST_F(CliTest, EvalPrintsTheStatsOfGreedyEpisodesOfTheStoredNet) {
 
   const CommandResult r = qshape("eval pump.h5 --episodes 5");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const std::regex line(R"(5 greedy episodes: mean (-?[0-9.]+) std ([0-9.]+) min (-?[0-9.]+) max (-?[0-9.]+)\n)");
-  std::smatch m;
-  ASSERT_TRUE(std::regex_search(r.output, m, line)) << r.output;
+  const auto at = r.output.find("5 greedy episodes: mean ");
+  ASSERT_NE(at, std::string::npos) << r.output;
+  double mean = 0, std = 0, min = 0, max = 0;
+  ASSERT_EQ(std::sscanf(r.output.c_str() + at, "5 greedy episodes: mean %lf std %lf min %lf max %lf", &mean, &std,
+                        &min, &max),
+            4)
+      << r.output;
   EXPECT_NE(r.output.find("pump.h5 (dqn on acrobot, seed 4)"), std::string::npos) << r.output;
   // The same evaluation through the library: 5 episodes, seed 1000003 (eval's default).
   const auto returns = evaluate_dqn(pump, task_by_name("acrobot"), 5, 1'000'003);
   EXPECT_NE(r.output.find(stats_text(returns)), std::string::npos) << r.output << "expected " << stats_text(returns);
-  const double mean = std::stod(m[1]), std = std::stod(m[2]), min = std::stod(m[3]), max = std::stod(m[4]);
   EXPECT_GT(std, 0.0);
   EXPECT_LT(min, mean);
   EXPECT_LT(mean, max);

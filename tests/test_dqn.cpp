@@ -542,23 +542,27 @@ TEST(DqnTraining, EvaluatesEveryEvalFreqStepsAndAtTheEnd) {
 }
 
 TEST(DqnTraining, FinalEvaluationIsOfTheFinalNetwork) {
-  // The run ends on an eval_freq multiple, after which its last phase still
-  // trains (4 gradient steps); the final evaluation must be of the network
-  // after them, the one the run returns and a run file stores. Here those 4
-  // steps change the greedy policy (-141 before, -500 after), so an
-  // evaluation taken before them shows.
+  // The runs end on an eval_freq multiple, after which their last phase
+  // still trains (4 gradient steps); the final evaluation must be of the
+  // network after them, the one the run returns and a run file stores. Those
+  // 4 steps change the greedy returns of these runs (seed 2: -117 -113 -170
+  // before, -101 -106 -114 after, when written), so an evaluation taken
+  // before them shows.
   DqnConfig c = dqn_preset("zoo");
-  c.total_timesteps = 10'000;  // = eval_freq
-  c.net_arch = {32, 32};
-  c.batch_size = 64;
+  c.total_timesteps = 4000;
+  c.eval_freq = 4000;
+  c.net_arch = {16, 16};
+  c.batch_size = 32;
   c.eval_episodes = 3;
-  const std::uint64_t seed = 1;
-  const DqnRun run = train_dqn(c, acrobot(), seed);
-  ASSERT_EQ(run.curves.evals.size(), 1u);
-  EXPECT_EQ(run.curves.evals.back().step, 10'000);
-  // Evaluation k is seeded with stream_key(seed, 0, kEvalSeedDomain = 13) + k (src/lib/dqn.cpp).
-  const std::uint64_t eval_seed = stream_key(seed, 0, 13) + 0;
-  EXPECT_EQ(run.curves.evals.back().returns, evaluate_dqn(run.agent->q_network(), acrobot(), 3, eval_seed));
+  for (const std::uint64_t seed : {2, 6}) {
+    const DqnRun run = train_dqn(c, acrobot(), seed);
+    ASSERT_EQ(run.curves.evals.size(), 1u);
+    EXPECT_EQ(run.curves.evals.back().step, 4000);
+    // Evaluation k is seeded with stream_key(seed, 0, kEvalSeedDomain = 13) + k (src/lib/dqn.cpp).
+    EXPECT_EQ(run.curves.evals.back().returns,
+              evaluate_dqn(run.agent->q_network(), acrobot(), 3, stream_key(seed, 0, 13) + 0))
+        << "seed " << seed;
+  }
 }
 
 // Replays the buffer of a run without wrap-around (slot t * n + i is vector

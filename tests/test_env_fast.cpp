@@ -30,15 +30,17 @@ namespace {
 constexpr double kEps = std::numeric_limits<float>::epsilon();  // 2^-23: one float ulp at 1
 constexpr double kPi = std::numbers::pi;
 
+// ASan + UBSan runs are about 5x slower: the long tests shrink there.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
+
 // Random single steps per environment (at least): a million in Release
 // (Pendulum: a million states; Acrobot: a third of a million states, each
-// with every action). Under ASan + UBSan (about 5x slower) a quarter of that
-// keeps the program short.
-#if defined(__SANITIZE_ADDRESS__)
-constexpr std::size_t kSingleSteps = std::size_t{1} << 18;
-#else
-constexpr std::size_t kSingleSteps = 1'000'000;
-#endif
+// with every action), a quarter of that under the sanitizers.
+constexpr std::size_t kSingleSteps = kSanitized ? std::size_t{1} << 18 : 1'000'000;
 constexpr std::size_t kRound = 1 << 16;  // envs per batch stepped at once
 
 // ---------------------------------------------------------------- fast math
@@ -565,21 +567,26 @@ void expect_same_mean(const MeanAndError& a, const MeanAndError& b, const char* 
       << what << ": " << a.mean << " +- " << a.standard_error << " vs " << b.mean << " +- " << b.standard_error;
 }
 
+// Random-policy runs: envs x steps, halved in both under the sanitizers.
+constexpr std::size_t kStatsDivisor = kSanitized ? 2 : 1;
+
 TEST(EnvFast, PendulumRandomPolicyEpisodesMatchTheDoubleReference) {
-  const auto fast = random_policy_episodes<PendulumBatch<float>, float>(2000, 600, 11);
-  const auto ref = random_policy_episodes<PendulumBatch<double>, double>(2000, 600, 12);
-  ASSERT_EQ(fast.episodes, 6000u);
-  ASSERT_EQ(ref.episodes, 6000u);
+  const std::size_t envs = 2000 / kStatsDivisor, steps = 600 / kStatsDivisor;
+  const auto fast = random_policy_episodes<PendulumBatch<float>, float>(envs, steps, 11);
+  const auto ref = random_policy_episodes<PendulumBatch<double>, double>(envs, steps, 12);
+  ASSERT_EQ(fast.episodes, envs * (steps / 200));
+  ASSERT_EQ(ref.episodes, envs * (steps / 200));
   expect_same_mean(fast.episode_return, ref.episode_return, "return");
   EXPECT_EQ(fast.length.mean, 200);
   EXPECT_EQ(ref.length.mean, 200);
 }
 
 TEST(EnvFast, AcrobotRandomPolicyEpisodesMatchTheDoubleReference) {
-  const auto fast = random_policy_episodes<AcrobotBatch<float>, std::int32_t>(1000, 1500, 11);
-  const auto ref = random_policy_episodes<AcrobotBatch<double>, std::int32_t>(1000, 1500, 12);
-  ASSERT_GE(fast.episodes, 3000u);
-  ASSERT_GE(ref.episodes, 3000u);
+  const std::size_t envs = 1000 / kStatsDivisor, steps = 1500 / kStatsDivisor;
+  const auto fast = random_policy_episodes<AcrobotBatch<float>, std::int32_t>(envs, steps, 11);
+  const auto ref = random_policy_episodes<AcrobotBatch<double>, std::int32_t>(envs, steps, 12);
+  ASSERT_GE(fast.episodes, envs * (steps / 500));  // episodes last at most 500 steps
+  ASSERT_GE(ref.episodes, envs * (steps / 500));
   expect_same_mean(fast.episode_return, ref.episode_return, "return");
   expect_same_mean(fast.length, ref.length, "length");
 }
@@ -668,8 +675,8 @@ using ActionOf =
 
 TYPED_TEST(EnvSplit, OneAndTwoThreadsGiveBitIdenticalColumns) {
   constexpr std::size_t n = 20000;  // large enough for two chunks
-  const auto one = with_threads(1, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 12); });
-  const auto two = with_threads(2, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 12); });
+  const auto one = with_threads(1, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
+  const auto two = with_threads(2, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
   for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(one[i], two[i]) << "env " << i;
   std::size_t finished = 0;
   for (const auto& r : one) finished += r[r.size() - 2] > 0;  // final_length: the env finished an episode
@@ -678,9 +685,9 @@ TYPED_TEST(EnvSplit, OneAndTwoThreadsGiveBitIdenticalColumns) {
 
 TYPED_TEST(EnvSplit, AnEnvDoesNotDependOnTheBatchSize) {
   constexpr std::size_t m = 37;
-  const auto small = run_staggered<TypeParam, ActionOf<TypeParam>>(m, m, 12);
+  const auto small = run_staggered<TypeParam, ActionOf<TypeParam>>(m, m, 8);
   for (std::size_t n : {std::size_t{1000}, std::size_t{20000}}) {
-    const auto large = run_staggered<TypeParam, ActionOf<TypeParam>>(n, m, 12);
+    const auto large = run_staggered<TypeParam, ActionOf<TypeParam>>(n, m, 8);
     for (std::size_t i = 0; i < m; ++i) ASSERT_EQ(small[i], large[i]) << "env " << i << " of " << n;
   }
 }

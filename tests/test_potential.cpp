@@ -4,7 +4,7 @@
 // blocking boundaries, and the validation messages.
 //
 // Tolerance. With S = sum_i |q_i| / |Z| and eps = FLT_EPSILON = 2u, the bounds
-// derived in kernels/potential.hpp are (d + 4) u S (explicit) and
+// derived in kernels/potential.hpp are (d + 8) u S (explicit) and
 // (1.5 d + 4) u S (folded) against Phi computed exactly from the float
 // inputs; the double reference is that exact value to within about
 // (d + |Z|) 2^-53 S. Both bounds are below form_tolerance = (d + 4) eps S,
@@ -116,6 +116,27 @@ TEST(Potential, BlockBoundariesOfTheExplicitForm) {
   // A narrower call after a wider one reuses the grown scratch.
   const Eigen::MatrixXf few = random_matrix(d, 5, 24);
   expect_forms_match(both_forms(model, few), reference(few, e, q), d, q, "B 5 after B 1100");
+}
+
+TEST(Potential, ScratchStaysWithinTheSimilarityBudget) {
+  // A narrow batch takes tall Z blocks, a wide one short blocks: the scratch
+  // holds one block either way.
+  const Index d = 8, set_size = 3000;
+  const Eigen::MatrixXf e = random_matrix(d, set_size, 25);
+  const Eigen::VectorXf q = random_matrix(set_size, 1, 26, -10.0, 10.0);
+  Eigen::MatrixXf unit_e(d, set_size);
+  qshape::kernels::normalize_columns(unit_e, e);
+  qshape::PotentialScratch scratch;
+  for (Index b : {1, 600, 3}) {
+    const Eigen::MatrixXf queries = random_matrix(d, b, 27 + static_cast<std::uint64_t>(b));
+    Forms f{Eigen::VectorXf(b), Eigen::VectorXf(b)};
+    qshape::kernels::potential_explicit(f.explicit_phi, queries, unit_e, q, scratch);
+    Eigen::VectorXf w(d);
+    qshape::kernels::fold_potential_weights(w, e, q);
+    qshape::kernels::potential_folded(f.folded_phi, queries, w);
+    expect_forms_match(f, reference(queries, e, q), d, q, "kernels, B " + std::to_string(b));
+    EXPECT_LE(scratch.similarity.size(), qshape::kernels::kPotentialSimilarityFloats) << "after B " << b;
+  }
 }
 
 TEST(Potential, StridedQueryViews) {

@@ -16,13 +16,14 @@
 // Two forms, equal in exact arithmetic:
 //   explicit: Phi = normalize_cols(Zq)^T (B x d) . normalize_cols(E) (d x |Z|) . q / |Z|:
 //             every cosine is formed (float GEMM, blocked so the similarity
-//             block stays in L2), then weighted by q and summed in double.
+//             block stays in L2), then weighted by q and summed (four
+//             products in float, then in double).
 //             The reference form, and the basis of any non-linear similarity.
 //   folded:   w = normalize_cols(E) . q / |Z| (d) once, then
 //             Phi_j = <z_j, w> / ||z_j||: one float pass over Zq (the fast path).
 // Accuracy, against Phi computed exactly from the same float inputs, with
 // u = 2^-24 (half FLT_EPSILON) and S = sum_i |q_i| / |Z|:
-//   |Phi_explicit - Phi| <= (d + 4) u S,   |Phi_folded - Phi| <= (1.5 d + 4) u S
+//   |Phi_explicit - Phi| <= (d + 8) u S,   |Phi_folded - Phi| <= (1.5 d + 4) u S
 // (the argument is in kernels/potential.hpp). Neither bound grows with |Z|.
 // Range: the folded form sums squares of query entries in float, so a query
 // needs ||z||^2 inside the float range (roughly 1e-19 <= |z_k| <= 1e19 for the
@@ -34,11 +35,11 @@
 
 namespace qshape {
 
-// Working memory of the explicit form: sized on first use, grown when a
-// larger call needs it, reused otherwise (no allocation in steady state).
+// Working memory of the explicit form: flat column-major buffers, grown when
+// a call needs more and reused otherwise (no allocation in steady state).
 struct PotentialScratch {
-  Eigen::MatrixXf unit_queries;  // d x (query block width): normalised query columns of the current block
-  Eigen::MatrixXf similarity;    // (Z block height) x (query block width): cos(e_i, z_j) of the current block pair
+  Eigen::VectorXf unit_queries;  // d * (query block width): normalised query columns of the current block
+  Eigen::VectorXf similarity;    // (Z block height) * (query block width): cos(e_i, z_j) of the current block pair
   Eigen::VectorXd sums;          // (query block width): sum_i cos(e_i, z_j) q_i so far
 };
 

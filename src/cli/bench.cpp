@@ -1,15 +1,111 @@
-// qshape bench envs [--json FILE]
+// qshape bench nn|envs|potential [--json FILE]
+#include <cstdio>
+#include <fstream>
+#include <stdexcept>
+
 #include <iostream>
 
 #include "commands.hpp"
+#include "env_benchmark.hpp"
+#include "potential_benchmark.hpp"
+#include "qshape/nn_bench.hpp"
 
 namespace qshape::cli {
+
+namespace {
+
+// Opens `path` for a JSON report, failing before the benchmark runs.
+std::ofstream open_json(const std::string& path) {
+  std::ofstream out(path);
+  if (!out) throw std::runtime_error("cannot write JSON report '" + path + "'");
+  return out;
+}
+
+void run_bench_nn(const std::string& json) {
+  std::ofstream out;
+  if (!json.empty()) out = open_json(json);
+  std::fprintf(stderr, "bench nn: timing a large GEMM and DQN updates (single thread, thread CPU time)...\n");
+  const auto results = run_nn_bench();
+  const double gemm = results.front().gflops;
+  std::printf("%-44s %14s %10s %12s\n", "case", "us/update", "GFLOP/s", "of GEMM");
+  for (const auto& r : results)
+    std::printf("%-44s %14.1f %10.1f %11.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
+                100.0 * r.gflops / gemm);
+  if (!json.empty()) {
+    out << "{\n  \"benchmark\": \"nn\",\n  \"results\": [\n";
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      const auto& r = results[i];
+      out << "    {\"name\": \"" << r.name << "\", \"microseconds_per_update\": " << r.microseconds_per_update
+          << ", \"gflops\": " << r.gflops << ", \"gemm_gflops\": " << r.gemm_gflops << "}"
+          << (i + 1 < results.size() ? "," : "") << "\n";
+    }
+    out << "  ]\n}\n";
+  }
+}
+
+void run_bench_envs(const std::string& json, int repetitions) {
+  std::ofstream out;
+  if (!json.empty()) out = open_json(json);
+  const double memcpy_gbs = bench::memcpy_gb_per_second();
+  std::vector<bench::EnvBenchResult> results;
+  bench::EnvBenchOptions options;
+  options.repetitions = repetitions;
+  const auto grid = bench::standard_env_bench_grid();
+  for (const auto& config : grid) {
+    std::fprintf(stderr, "bench envs: %zu/%zu %s %s batch %zu threads %d\n", results.size() + 1, grid.size(),
+                 bench::to_string(config.env), bench::to_string(config.precision), config.num_envs, config.threads);
+    results.push_back(bench::run_env_benchmark(config, options));
+  }
+  bench::print_env_bench_table(std::cout, results, memcpy_gbs);
+  if (!json.empty()) {
+    out << "{\n  \"benchmark\": \"envs\",\n  \"memcpy_gb_per_second\": " << memcpy_gbs << ",\n  \"results\": [\n";
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      const auto& r = results[i];
+      out << "    {\"env\": \"" << bench::to_string(r.config.env) << "\", \"precision\": \""
+          << bench::to_string(r.config.precision) << "\", \"batch\": " << r.config.num_envs
+          << ", \"threads\": " << r.config.threads << ", \"median_steps_per_second\": " << r.median_steps_per_second
+          << ", \"min_steps_per_second\": " << r.min_steps_per_second
+          << ", \"max_steps_per_second\": " << r.max_steps_per_second
+          << ", \"bytes_per_env_step\": " << r.bytes_per_env_step << "}" << (i + 1 < results.size() ? "," : "")
+          << "\n";
+    }
+    out << "  ]\n}\n";
+  }
+}
+
+void run_bench_potential(const std::string& json) {
+  std::ofstream out;
+  if (!json.empty()) out = open_json(json);
+  std::fprintf(stderr, "bench potential: both forms over |Z| x d x batch, next to GEMM and memcpy...\n");
+  const auto report = bench::run_potential_benchmark();
+  bench::print_potential_bench_table(std::cout, report);
+  if (!json.empty()) bench::write_potential_bench_json(out, report);
+}
+
+}  // namespace
 
 void add_bench_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("bench", "Throughput benchmarks measured against this machine's limits");
   cmd->require_subcommand(1);
-  auto* envs = cmd->add_subcommand("envs", "Env-steps/s of both environments, both precisions");
-  envs->callback([] { std::cout << "not yet\n"; });
+  auto json = std::make_shared<std::string>();
+
+  auto* nn = cmd->add_subcommand("nn", "DQN update cost next to a large single-thread GEMM");
+  nn->add_option("--json", *json, "also write the results as JSON");
+  nn->callback([json] { run_bench_nn(*json); });
+
+  auto repetitions = std::make_shared<int>(5);
+  auto* envs = cmd->add_subcommand("envs", "Env-steps/s of both environments and precisions, random actions and "
+                                           "resets included, next to memcpy bandwidth");
+  envs->add_option("--json", *json, "also write the results as JSON");
+  envs->add_option("--repetitions", *repetitions, "timed repetitions per configuration (median reported)")
+      ->check(CLI::Range(1, 1000))
+      ->capture_default_str();
+  envs->callback([json, repetitions] { run_bench_envs(*json, *repetitions); });
+
+  auto* potential = cmd->add_subcommand("potential", "Queries/s of the explicit and folded potential, next to a "
+                                                     "large GEMM and memcpy bandwidth");
+  potential->add_option("--json", *json, "also write the results as JSON");
+  potential->callback([json] { run_bench_potential(*json); });
 }
 
 }  // namespace qshape::cli

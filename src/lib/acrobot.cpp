@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "env_kernels.hpp"
 #include "parallel_chunks.hpp"
@@ -21,8 +22,11 @@ void require_positive(const char* name, double value) {
   }
 }
 
-// Envs per chunk: about 15 ns each on one core, so 1024 make a chunk of ~15 us.
-constexpr std::size_t kMinChunk = 1024;
+// Fewest envs per chunk, so that a chunk's work (a few microseconds at
+// least) outweighs waking a thread: one env-step takes about 6 ns in the fast
+// float kernel and 700 ns in the double reference, on one core.
+template <class Real>
+constexpr std::size_t kMinChunk = std::is_same_v<Real, float> ? 512 : 64;
 
 }  // namespace
 
@@ -87,7 +91,7 @@ void AcrobotBatch<Real>::step(const std::int32_t* actions) {
   // vectorised pass with an integer OR reduction for the check.
   std::atomic<bool> invalid{false};
   Real* torque_out = torque_.data();
-  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+  detail::parallel_chunks(n_, kMinChunk<Real>, [&](std::size_t begin, std::size_t end) {
     // Locals: read through the closure, GCC would gather them in every lane.
     const std::int32_t* index = actions;
     const Real* lookup = table;
@@ -112,7 +116,7 @@ void AcrobotBatch<Real>::step(const std::int32_t* actions) {
   }
   const auto v = view();
   const Real* torque = torque_.data();
-  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+  detail::parallel_chunks(n_, kMinChunk<Real>, [&](std::size_t begin, std::size_t end) {
     if constexpr (std::is_same_v<Real, float>)
       kernels::acrobot_step_fast(v, torque, params_, begin, end);
     else

@@ -72,6 +72,15 @@ UnitActionMap checked_map(const ActorCriticConfig& config, const ActionSpace& sp
   return UnitActionMap(space);
 }
 
+// y <- tanh(y) entry by entry with std::tanh (Eigen's packet tanh is a
+// coarser approximation, and GCC 12 warns falsely inside its AVX-512 code,
+// GCC bug 105593).
+template <class Scalar>
+void tanh_in_place(Eigen::Ref<ActorCriticMatrix<Scalar>> y) {
+  for (Eigen::Index j = 0; j < y.cols(); ++j)
+    for (Eigen::Index k = 0; k < y.rows(); ++k) y(k, j) = std::tanh(y(k, j));
+}
+
 // torques (action_dim x B) = map(y) entry by entry.
 template <class Scalar>
 void to_torques(const UnitActionMap& map, const ActorCriticMatrix<Scalar>& y, ActorCriticMatrix<Scalar>& torques) {
@@ -203,7 +212,7 @@ template <class Scalar>
 void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
                         Eigen::Ref<ActorCriticMatrix<Scalar>> y, MlpScratch<Scalar>& scratch) {
   actor.infer(obs, y, scratch);
-  y = y.array().tanh();
+  tanh_in_place<Scalar>(y);
 }
 
 template <class Scalar>
@@ -298,7 +307,8 @@ double ActorCriticAgent<Scalar>::critic_loss_gradient(const ConstMatrixRef& obs,
 template <class Scalar>
 double ActorCriticAgent<Scalar>::actor_loss_gradient(const ConstMatrixRef& obs) {
   const Eigen::Index b = obs.cols();
-  y_ = actor_.forward(obs).array().tanh();
+  y_ = actor_.forward(obs);
+  tanh_in_place<Scalar>(y_);
   to_torques<Scalar>(map_, y_, pi_torques_);
   critic_in_.resize(obs_dim_ + action_dim_, b);
   stack_critic_input<Scalar>(critic_in_, obs, pi_torques_);

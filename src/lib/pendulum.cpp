@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "env_kernels.hpp"
 #include "parallel_chunks.hpp"
@@ -21,8 +22,11 @@ void require_positive(const char* name, double value) {
   }
 }
 
-// Envs per chunk: about 3 ns each on one core, so 4096 make a chunk of ~12 us.
-constexpr std::size_t kMinChunk = 4096;
+// Fewest envs per chunk, so that a chunk's work (a few microseconds at
+// least) outweighs waking a thread: one env-step takes about 1.1 ns in the
+// fast float kernel and 120 ns in the double reference, on one core.
+template <class Real>
+constexpr std::size_t kMinChunk = std::is_same_v<Real, float> ? 2048 : 64;
 
 }  // namespace
 
@@ -77,7 +81,7 @@ void PendulumBatch<Real>::step(const Real* actions) {
   // thread steps actions already in its cache; within a chunk it is one
   // vectorised pass (an integer OR reduction).
   std::atomic<bool> non_finite{false};
-  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+  detail::parallel_chunks(n_, kMinChunk<Real>, [&](std::size_t begin, std::size_t end) {
     const Real* a = actions;  // a local: read through the closure, GCC would gather it
     unsigned bad = 0;
 #pragma omp simd reduction(| : bad)
@@ -100,7 +104,7 @@ void PendulumBatch<Real>::step(const Real* actions) {
     torque = projected_.data();
   }
   const auto v = view();
-  detail::parallel_chunks(n_, kMinChunk, [&](std::size_t begin, std::size_t end) {
+  detail::parallel_chunks(n_, kMinChunk<Real>, [&](std::size_t begin, std::size_t end) {
     if constexpr (std::is_same_v<Real, float>)
       kernels::pendulum_step_fast(v, torque, params_, low, high, begin, end);
     else
