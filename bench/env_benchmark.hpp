@@ -61,9 +61,9 @@ inline constexpr std::uint64_t kRandomPolicyDomain = 2;
 inline constexpr std::size_t kPolicyMinChunk = 2048;
 
 // Calls fn(begin, end) on contiguous chunks of [0, n) over the OpenMP
-// threads, split as the batch step splits its envs (equal chunks, multiples of
-// 64), so each thread writes the actions it then steps. One chunk runs on the
-// calling thread without entering a parallel region.
+// threads, split like the batch step's chunks (equal, starting on multiples
+// of 64), so that in a large batch each thread writes the actions it then
+// steps. One chunk runs on the calling thread, outside any parallel region.
 template <class Fn>
 void for_policy_chunks(std::size_t n, Fn fn) {
   const auto threads = static_cast<std::size_t>(std::max(1, omp_get_max_threads()));

@@ -1,5 +1,6 @@
 // Tests of the HDF5 layer (src/lib/hdf5_io.cpp).
 #include "qshape/hdf5_io.hpp"
+#include "test_support.hpp"
 #include "qshape/eigen.hpp"
 
 #include <gtest/gtest.h>
@@ -21,17 +22,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Expects `statement` to throw E with every one of `parts` in its message.
-template <class E, class F>
-void expect_error(F&& statement, std::initializer_list<std::string> parts) {
-  try {
-    statement();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const E& error) {
-    const std::string message = error.what();
-    for (const std::string& part : parts) EXPECT_NE(message.find(part), std::string::npos) << message;
-  }
-}
+using qshape::testing::expect_error;
 
 // A fresh directory per test, removed afterwards.
 class Hdf5Test : public ::testing::Test {
@@ -354,14 +345,7 @@ TEST_F(Hdf5Test, FormatCheckNamesForeignAndVersionMismatches) {
                                    {"'/foreign'", "no qshape_format attribute"});
 }
 
-// First interpreter (QSHAPE_PYTHON, python3, /usr/bin/python3) that imports h5py and numpy, or "".
-std::string python_with_h5py() {
-  std::vector<std::string> candidates{"python3", "/usr/bin/python3"};
-  if (const char* chosen = std::getenv("QSHAPE_PYTHON")) candidates.insert(candidates.begin(), chosen);
-  for (const std::string& python : candidates)
-    if (std::system((python + " -c 'import h5py, numpy' >/dev/null 2>&1").c_str()) == 0) return python;
-  return "";
-}
+using qshape::testing::python_with_h5py;
 
 TEST_F(Hdf5Test, H5pyReadsWhatWeWrite) {
   const std::string python = python_with_h5py();

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "qshape/hdf5_io.hpp"
+#include "test_support.hpp"
 #include "qshape/rng.hpp"
 
 namespace qshape {
@@ -21,17 +22,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Expects `statement` to throw E with every one of `parts` in its message.
-template <class E, class F>
-void expect_error(F&& statement, std::initializer_list<std::string> parts) {
-  try {
-    statement();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const E& error) {
-    const std::string message = error.what();
-    for (const std::string& part : parts) EXPECT_NE(message.find(part), std::string::npos) << message;
-  }
-}
+using qshape::testing::expect_error;
 
 const ReplaySpec kDiscrete{.capacity = 7, .obs_dim = 3, .action_kind = ActionKind::discrete, .potentials = true};
 const ReplaySpec kContinuous{.capacity = 5, .obs_dim = 2, .action_kind = ActionKind::continuous, .action_dim = 2};
