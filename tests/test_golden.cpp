@@ -22,6 +22,8 @@ struct GoldenCase {
   std::size_t steps;
 };
 
+void PrintTo(const GoldenCase& c, std::ostream* os) { *os << c.file << (c.numpy2 ? " --numpy2" : ""); }
+
 class GoldenReplay : public ::testing::TestWithParam<GoldenCase> {};
 
 TEST_P(GoldenReplay, DoubleReferenceIsBitExact) {
@@ -51,7 +53,12 @@ TEST_P(GoldenReplay, FloatFastPathAgreesStepByStep) {
 INSTANTIATE_TEST_SUITE_P(Shipped, GoldenReplay,
                          ::testing::Values(GoldenCase{"pendulum_v1.csv", false, GoldenEnv::Pendulum, 1000},
                                            GoldenCase{"pendulum_v1_numpy2.csv", true, GoldenEnv::Pendulum, 1000},
-                                           GoldenCase{"acrobot_v1.csv", false, GoldenEnv::Acrobot, 2500}));
+                                           GoldenCase{"acrobot_v1.csv", false, GoldenEnv::Acrobot, 2500}),
+                         [](const ::testing::TestParamInfo<GoldenCase>& info) {
+                           std::string name = info.param.file;
+                           name = name.substr(0, name.find('.'));  // e.g. pendulum_v1_numpy2
+                           return name;
+                         });
 
 TEST(GoldenReplay, PromotionRuleMatters) {
   // Each Pendulum file is exact only under its own promotion rule.
