@@ -57,8 +57,9 @@ inline constexpr std::uint64_t kRandomPolicyDomain = 2;
 #pragma GCC target("prefer-vector-width=512")
 #endif
 
-// Envs per thread below which the policy fill stays on the calling thread.
-inline constexpr std::size_t kPolicyMinChunk = 2048;
+// Envs per thread below which the policy fill stays on the calling thread
+// (the fill takes about 0.2 ns per env: a smaller share is not worth a fork).
+inline constexpr std::size_t kPolicyMinChunk = 4096;
 
 // Calls fn(begin, end) on contiguous chunks of [0, n) over the OpenMP
 // threads, split like the batch step's chunks (equal, starting on multiples

@@ -282,14 +282,14 @@ TEST(EnvFast, PendulumMatchesTheTwinAtEveryTailLength) {
 // Acrobot tolerances. Float rounding errors inside one RK4 step are
 // amplified by the step map's sensitivity to its inputs, and that grows
 // steeply with the speed V = |dtheta1| + |dtheta2|: near rest a relative
-// input change of 1e-7 moves the velocities by about 1e-6, at V near 40 rad/s
-// (8 rad of motion within the 0.2 s step) by up to 0.03 rad/s. A fixed tolerance would be loose at rest or fail at
-// speed, so the tolerance is measured with the states under test: the double
-// reference steps every state once more from a start moved by one float
-// rounding (each component by eps times its scale, 1 for angles and
-// 1 + |dtheta| for velocities, with a random sign), and in every speed band of
-// 2 rad/s the largest change of the angles and of the velocities is the
-// band's sensitivity. The fast kernel and the float twin make roundings of
+// input change of 1e-7 moves the velocities by about 1e-6, at V near
+// 40 rad/s (8 rad of motion within the 0.2 s step) by up to 0.03 rad/s. A
+// fixed tolerance would be loose at rest or fail at speed, so the tolerance
+// is measured with the states under test: the double reference steps every
+// state once more from a start moved by one float rounding (each component
+// by eps times its scale, 1 for angles and 1 + |dtheta| for velocities, with
+// a random sign), and in every speed band of 2 rad/s the largest change of
+// the angles and of the velocities is the band's sensitivity. The fast kernel and the float twin make roundings of
 // that size in every intermediate value of the four derivative evaluations,
 // so their errors against the double reference are of the order of that
 // sensitivity (at most 1.4 times it over the million steps). Tolerance: four

@@ -22,9 +22,10 @@ void require_positive(const char* name, double value) {
   }
 }
 
-// Fewest envs per chunk, so that a chunk's work (a few microseconds at
-// least) outweighs waking a thread: one env-step takes about 6 ns in the fast
-// float kernel and 700 ns in the double reference, on one core.
+// Fewest envs per chunk, so that a chunk's work outweighs the fork and join
+// of the step's two parallel regions (about 1 us each with two threads): one
+// env-step takes about 6 ns in the fast float kernel (512 envs: 3 us) and
+// 700 ns in the double reference (64 envs: 45 us), on one core.
 template <class Real>
 constexpr std::size_t kMinChunk = std::is_same_v<Real, float> ? 512 : 64;
 

@@ -22,11 +22,13 @@ void require_positive(const char* name, double value) {
   }
 }
 
-// Fewest envs per chunk, so that a chunk's work (a few microseconds at
-// least) outweighs waking a thread: one env-step takes about 1.1 ns in the
-// fast float kernel and 120 ns in the double reference, on one core.
+// Fewest envs per chunk, so that a chunk's work outweighs the fork and join
+// of the step's two parallel regions (about 1 us each with two threads): one
+// env-step takes about 1.1 ns in the fast float kernel (4096 envs: 4.5 us;
+// measured, 4096 envs run faster on one thread than split in two) and 120 ns
+// in the double reference (64 envs: 8 us), on one core.
 template <class Real>
-constexpr std::size_t kMinChunk = std::is_same_v<Real, float> ? 2048 : 64;
+constexpr std::size_t kMinChunk = std::is_same_v<Real, float> ? 4096 : 64;
 
 }  // namespace
 
