@@ -58,7 +58,7 @@ file(GLOB QSHAPE_CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/cli/*.c
 add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
 set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
 target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
-target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench)
+target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench ${PROJECT_SOURCE_DIR}/kernels)
 
 if(QSHAPE_TESTS)
   enable_testing()

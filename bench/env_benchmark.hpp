@@ -34,6 +34,7 @@
 #include <vector>
 
 #include "qshape/acrobot.hpp"
+#include "parallel_chunks.hpp"
 #include "qshape/aligned.hpp"
 #include "qshape/pendulum.hpp"
 #include "qshape/rng.hpp"
@@ -67,16 +68,7 @@ inline constexpr std::size_t kPolicyMinChunk = 4096;
 // steps. One chunk runs on the calling thread, outside any parallel region.
 template <class Fn>
 void for_policy_chunks(std::size_t n, Fn fn) {
-  const auto threads = static_cast<std::size_t>(std::max(1, omp_get_max_threads()));
-  std::size_t chunk = std::max(kPolicyMinChunk, (n + threads - 1) / threads);
-  chunk = (chunk + 63) / 64 * 64;
-  const std::size_t num_chunks = (n + chunk - 1) / chunk;
-  if (num_chunks <= 1) {
-    fn(std::size_t{0}, n);
-    return;
-  }
-#pragma omp parallel for schedule(static)
-  for (std::size_t c = 0; c < num_chunks; ++c) fn(c * chunk, std::min(n, (c + 1) * chunk));
+  detail::parallel_chunks(n, kPolicyMinChunk, fn);
 }
 
 // Uniform random policy over a batch, a pure function of (seed, env i,
