@@ -1,8 +1,13 @@
 // Hot pieces of the MLP layer: one dense layer forward, its two backward
-// products, and the Adam update, each as a fast kernel (Eigen GEMM / packet
-// expressions, mlp_kernels.cpp) beside its plain reference twin (scalar loops,
-// no fused multiply-add, mlp_kernels_reference.cpp). Tests check one against
-// the other.
+// products, and the Adam update, each as a fast kernel (mlp_kernels.cpp: for
+// float on AVX-512, blocked register-tile micro-kernels with bias + ReLU or
+// the ReLU-backward mask fused into the one store of each output tile, and a
+// one-pass Adam; otherwise Eigen GEMM / packet expressions) beside its plain
+// reference twin (scalar loops, no fused multiply-add,
+// mlp_kernels_reference.cpp). Tests check one against the other, at sizes
+// that run every loop tail and block boundary. The fast kernels sum in their
+// own (fixed, thread-independent) order, so results agree with the
+// reference to rounding, not bit for bit.
 //
 // Samples are columns: an activation is (features x batch), column-major; a
 // weight matrix is (out x in), column-major; a bias is (out). Outputs come

@@ -342,8 +342,11 @@ TEST_F(CliTest, EvalPrintsTheStatsOfGreedyEpisodesOfTheStoredNet) {
   TrainCurves curves;
   curves.steps = 1;
   curves.evals.push_back({1, {-100.0}});
-  write_run_file(file("pump.h5").string(), {"acrobot", "dqn", "scratch", 4, ""}, curves, {{"q_network", &pump}},
-                 nullptr);
+  RunInfo info;
+  info.task = "acrobot";
+  info.algo = "dqn";
+  info.seed = 4;
+  write_run_file(file("pump.h5").string(), info, curves, {{"q_network", &pump}}, nullptr);
 
   const CommandResult r = qshape("eval pump.h5 --episodes 5");
   ASSERT_EQ(r.exit_code, 0) << r.output;

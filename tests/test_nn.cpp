@@ -3,6 +3,7 @@
 // against their reference twins (kernels/mlp_kernels.hpp).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -416,6 +417,55 @@ TEST(MlpKernels, FastMatchesReference) {
         EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
       }
     }
+  }
+}
+
+// The same at the sizes of the blocked AVX-512 path: more rows than one
+// micro-tile (64) with every vector tail, inner lengths beyond one block of
+// 128 (so partial sums are stored and reloaded), column counts with every
+// tail of the 6-column tile and of the 4-column thin kernel, and operands
+// that are blocks of larger matrices (leading dimension > rows).
+TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
+  struct Shape {
+    Eigen::Index out, in, batch;
+  };
+  const std::vector<Shape> shapes = {{64, 64, 100}, {65, 129, 7},  {300, 400, 13}, {127, 3, 257},
+                                     {4, 300, 11},  {2, 17, 130},  {1, 64, 101},   {81, 255, 6},
+                                     {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23}};
+  for (const auto& s : shapes) {
+    SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
+    const Eigen::MatrixXf w_big = random_matrix<float>(s.out + 5, s.in + 2, 121);
+    const Eigen::MatrixXf x_big = random_matrix<float>(s.in + 3, s.batch + 1, 122);
+    const Eigen::MatrixXf dy_big = random_matrix<float>(s.out + 7, s.batch, 123);
+    const Eigen::VectorXf b = random_matrix<float>(s.out, 1, 124);
+    const auto w = w_big.block(2, 1, s.out, s.in);
+    const Eigen::MatrixXf x_relu = x_big.cwiseMax(0.0f);
+    const auto x = x_relu.block(1, 0, s.in, s.batch);
+    const auto dy = dy_big.block(3, 0, s.out, s.batch);
+    const float tol = 1e-5f + 4e-6f * static_cast<float>(std::max({s.in, s.out, s.batch}));
+    for (const bool relu : {false, true}) {
+      Eigen::MatrixXf fast_big = Eigen::MatrixXf::Constant(s.out + 2, s.batch, 7.0f), ref(s.out, s.batch);
+      qshape::kernels::dense_forward<float>(fast_big.topRows(s.out), w, x, b, relu);
+      qshape::kernels::dense_forward_reference<float>(ref, w, x, b, relu);
+      EXPECT_LE((fast_big.topRows(s.out) - ref).cwiseAbs().maxCoeff(), tol);
+      EXPECT_TRUE((fast_big.bottomRows(2).array() == 7.0f).all());  // nothing written past the block
+    }
+    for (const bool accumulate : {false, true}) {
+      Eigen::MatrixXf dw_fast = random_matrix<float>(s.out, s.in, 125), dw_ref = dw_fast;
+      Eigen::VectorXf db_fast = random_matrix<float>(s.out, 1, 126), db_ref = db_fast;
+      qshape::kernels::dense_param_grad<float>(dw_fast, db_fast, dy, x, accumulate);
+      qshape::kernels::dense_param_grad_reference<float>(dw_ref, db_ref, dy, x, accumulate);
+      EXPECT_LE((dw_fast - dw_ref).cwiseAbs().maxCoeff(), tol);
+      EXPECT_LE((db_fast - db_ref).cwiseAbs().maxCoeff(), tol);
+    }
+    Eigen::MatrixXf dx_fast(s.in, s.batch), dx_ref(s.in, s.batch);
+    qshape::kernels::dense_input_grad<float>(dx_fast, w, dy);
+    qshape::kernels::dense_input_grad_reference<float>(dx_ref, w, dy);
+    EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
+    qshape::kernels::dense_input_grad_relu<float>(dx_fast, w, dy, x);
+    qshape::kernels::dense_input_grad_relu_reference<float>(dx_ref, w, dy, x);
+    EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
+    EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
   }
 }
 

@@ -11,6 +11,7 @@ their values. Exits 1 with "check_run_file: <problem>" on stderr if the file
 does not conform; otherwise prints one JSON object on stdout:
 
     format, version, task, algo, method, seed, status, total_steps, updates,
+    task_definition ({name, env, kind, torques | intervals} from /task, or null),
     config (the settings, parsed from TOML), num_episodes, sum_episode_return,
     sum_episode_length, eval_steps, eval_episodes, final_eval_mean,
     networks: {name: {layer_sizes, layer_shapes, embedding_layer}},
@@ -164,6 +165,25 @@ def check_replay(g, obs_dim, discrete):
             "terminated": int(terminated.sum()), "truncated": int(truncated.sum())}
 
 
+def check_task(g, task_name):
+    """The /task group: the task's definition (absent from older run files)."""
+    name, env, kind = attr(g, "name", "str"), attr(g, "env", "str"), attr(g, "kind", "str")
+    require(name == task_name, f"{g.name}: name '{name}', the root attribute task is '{task_name}'")
+    expected = {"acrobot": "discrete", "pendulum": "continuous"}
+    require(env in expected, f"{g.name}: unknown env '{env}'")
+    require(kind == expected[env], f"{g.name}: kind '{kind}' for env '{env}', expected '{expected[env]}'")
+    if kind == "discrete":
+        require(sorted(g.keys()) == ["torques"], f"{g.name}: members {sorted(g.keys())}, expected ['torques']")
+        torques = dataset(g, "torques", "float64", (None,))
+        require(len(torques) >= 1 and len(set(torques.tolist())) == len(torques), f"{g.name}: bad torque table")
+        return {"name": name, "env": env, "kind": kind, "torques": [float(t) for t in torques]}
+    require(sorted(g.keys()) == ["intervals"], f"{g.name}: members {sorted(g.keys())}, expected ['intervals']")
+    intervals = dataset(g, "intervals", "float64", (None, 2))
+    require(len(intervals) >= 1 and bool(np.all(intervals[:, 0] < intervals[:, 1])) and
+            bool(np.all(intervals[1:, 0] > intervals[:-1, 1])), f"{g.name}: intervals not increasing and disjoint")
+    return {"name": name, "env": env, "kind": kind, "intervals": intervals.tolist()}
+
+
 def check(f, obs):
     root = f["/"]
     require(attr(root, "qshape_format", "str") == RUN_FORMAT,
@@ -182,7 +202,8 @@ def check(f, obs):
     require(info["total_steps"] >= 1 and info["updates"] >= 0, "bad total_steps or updates")
     config_text = attr(root, "config", "str")
     info["config"] = tomllib.loads(config_text) if tomllib else None
-    require(set(root.keys()) <= {"model", "curves", "replay"}, f"unexpected members {sorted(root.keys())}")
+    require(set(root.keys()) <= {"model", "curves", "replay", "task"}, f"unexpected members {sorted(root.keys())}")
+    info["task_definition"] = check_task(group(root, "task"), info["task"]) if "task" in root else None
     require(sorted(group(root, "curves").keys()) == ["eval", "train"], "/curves must hold exactly eval and train")
 
     networks = {}

@@ -27,6 +27,7 @@
 #include "qshape/settings.hpp"
 #include "qshape/task.hpp"
 #include "qshape/training.hpp"
+#include "qshape/transfer.hpp"
 
 namespace qshape {
 
@@ -58,6 +59,7 @@ struct ActorCriticConfig {
   std::int64_t n_envs = 1;
   std::int64_t eval_freq = 10'000;
   std::int64_t eval_episodes = 10;
+  double shaping_scale = 1;  // factor on the shaping term (transfer.hpp)
 
   // Critics of the algo: 2 for td3, 1 for ddpg.
   std::size_t num_critics() const { return algo == "ddpg" ? 1 : 2; }
@@ -71,6 +73,9 @@ ActorCriticConfig actor_critic_defaults(const std::string& algo);
 // Loads data/presets/<algo>/<name>.toml on top of actor_critic_defaults(algo);
 // throws naming the preset and the known ones if there is no such file.
 ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string& name);
+
+// The target-learner description make_transfer needs (transfer.hpp).
+TargetLearner target_learner(const ActorCriticConfig& config);
 
 // The map from the actor's scaled output y in [-1, 1] onto a continuous
 // torque space. The intervals [l_k, h_k] of the space are laid end to end on
@@ -162,6 +167,17 @@ class ActorCriticAgent {
   // its gradient arena, leaves critic 1's gradients alone, returns the loss.
   double actor_loss_gradient(const ConstMatrixRef& obs);
 
+  // From now on every TD target gets the shaping term of transfer.hpp,
+  // scale * (gamma * (1 - terminated) * Phi(s', a') - phi), with a' the
+  // smoothed target action the target bootstraps on, Phi(s', a') from
+  // `potential` (one batched source-critic forward per update) and phi =
+  // Phi(s, a) cached in the minibatch. `potential` must outlive the agent.
+  void enable_shaping(ShapingPotential* potential, double scale);
+  // Starts from these weights (the direct method): online nets and their
+  // targets become copies; the optimiser state stays fresh. Throws naming
+  // the network if the layer sizes or the number of critics differ.
+  void load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics);
+
   const ActorCriticConfig& config() const { return config_; }
   const UnitActionMap& action_map() const { return map_; }
   std::size_t num_critics() const { return critics_.size(); }
@@ -173,6 +189,8 @@ class ActorCriticAgent {
   const Mlp<Scalar>& target_critic(std::size_t i) const { return target_critics_.at(i); }
   const Adam<Scalar>& actor_optimizer() const { return actor_adam_; }
   const Adam<Scalar>& critic_optimizer(std::size_t i) const { return critic_adams_.at(i); }
+  // The TD targets (1 x B) of the last train_step, shaping included.
+  const Matrix& last_td_target() const { return target_; }
   // Gradient steps taken (SB3's _n_updates).
   std::int64_t num_updates() const { return num_updates_; }
 
@@ -188,6 +206,8 @@ class ActorCriticAgent {
   Adam<Scalar> actor_adam_;
   std::vector<Adam<Scalar>> critic_adams_;
   std::int64_t num_updates_ = 0;
+  ShapingPotential* potential_ = nullptr;  // shaping, if enabled
+  double shaping_scale_ = 1;
   MlpScratch<Scalar> scratch_;
   Matrix act_obs_;      // [obs_dim x n] acting input
   Matrix act_y_;        // [action_dim x n] acting output
@@ -206,6 +226,9 @@ class ActorCriticAgent {
   Matrix y_;            // [action_dim x B] tanh(actor(s)) of the actor loss
   Matrix pi_torques_;   // [action_dim x B] map(y_)
   Matrix d_pre_;        // [action_dim x B] dLoss/d(actor pre-tanh output)
+  Matrix phi_;          // [1 x B] cached Phi(s, a) of the minibatch
+  Matrix phi_next_;     // [1 x B] Phi(s', a')
+  Eigen::VectorXf phi_next_float_;  // [B] the potential's output
 };
 
 extern template class ActorCriticAgent<float>;
@@ -219,13 +242,15 @@ struct ActorCriticRun {
 };
 
 // Trains TD3 or DDPG (config.algo) on a continuous task; a pure function of
-// (config, task, seed). Before learning_starts, actions are uniform in the
+// (config, task, seed, transfer). `transfer` (null = scratch) supplies the
+// direct method's initial weights and the shaping potential (transfer.hpp);
+// with shaping, Phi(s, a) is computed as a transition enters the buffer. Before learning_starts, actions are uniform in the
 // scaled space (so uniform over the task's torques); exploration noise is
 // added to the scaled action, as SB3 does, in both phases. Evaluates every
 // eval_freq steps and at the end with eval_episodes greedy episodes;
 // reports progress about once a second if `progress` is set.
 ActorCriticRun train_actor_critic(const ActorCriticConfig& config, const Task& task, std::uint64_t seed,
-                                  const ProgressFn& progress = {});
+                                  const ProgressFn& progress = {}, Transfer* transfer = nullptr);
 
 // Raw returns of `episodes` episodes of the actor (greedy: no noise) on
 // `task`, run as one batch of `episodes` environments seeded with `seed`.

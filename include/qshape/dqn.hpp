@@ -14,6 +14,7 @@
 #include "qshape/settings.hpp"
 #include "qshape/task.hpp"
 #include "qshape/training.hpp"
+#include "qshape/transfer.hpp"
 
 namespace qshape {
 
@@ -38,6 +39,7 @@ struct DqnConfig {
   std::string loss = "huber";
   std::int64_t eval_freq = 10'000;
   std::int64_t eval_episodes = 10;
+  double shaping_scale = 1;  // factor on the shaping term (transfer.hpp)
 
   // Names, bounds and documentation of every setting.
   static const SettingsSchema<DqnConfig>& schema();
@@ -46,6 +48,9 @@ struct DqnConfig {
 // Loads data/presets/dqn/<name>.toml on top of the defaults; throws naming
 // the preset and the known ones if there is no such file.
 DqnConfig dqn_preset(const std::string& name);
+
+// The target-learner description make_transfer needs (transfer.hpp).
+TargetLearner target_learner(const DqnConfig& config);
 
 // SB3's linear exploration schedule at a progress (fraction of
 // total_timesteps done, in [0, 1]).
@@ -67,14 +72,25 @@ class DqnAgent {
   double train_step(const Minibatch& batch);
   // target <- tau * online + (1 - tau) * target.
   void update_target();
+  // From now on every TD target gets the shaping term of transfer.hpp,
+  // scale * (gamma * (1 - terminated) * phi_next - phi), from the
+  // minibatch's cached potentials (which it must then carry).
+  void enable_shaping(double scale);
+  // Starts from the weights of q (the direct method): online and target
+  // become q; the optimiser state stays fresh. Throws if the sizes differ.
+  void load_q_network(const Mlp<float>& q);
 
   Mlp<float>& q_network() { return q_; }
   const Mlp<float>& q_network() const { return q_; }
   const Mlp<float>& target_network() const { return target_; }
   const Adam<float>& optimizer() const { return adam_; }
+  // The TD targets (1 x B) of the last train_step, shaping included.
+  const Eigen::MatrixXf& last_td_target() const { return td_target_; }
 
  private:
   DqnConfig config_;
+  bool shaping_ = false;
+  double shaping_scale_ = 1;
   Mlp<float> q_;
   Mlp<float> target_;
   Adam<float> adam_;
@@ -95,10 +111,15 @@ struct DqnRun {
   TrainCurves curves;
 };
 
-// Trains DQN on a discrete task; a pure function of (config, task, seed).
-// Evaluates every eval_freq steps and at the end with eval_episodes greedy
-// episodes; reports progress about once a second if `progress` is set.
-DqnRun train_dqn(const DqnConfig& config, const Task& task, std::uint64_t seed, const ProgressFn& progress = {});
+// Trains DQN on a discrete task; a pure function of (config, task, seed,
+// transfer). Evaluates every eval_freq steps and at the end with
+// eval_episodes greedy episodes; reports progress about once a second if
+// `progress` is set. `transfer` (null = scratch) supplies the direct
+// method's initial weights and the shaping potential (transfer.hpp); with
+// shaping, Phi(s) and Phi(s') are computed as transitions enter the buffer
+// and stored with them.
+DqnRun train_dqn(const DqnConfig& config, const Task& task, std::uint64_t seed, const ProgressFn& progress = {},
+                 Transfer* transfer = nullptr);
 
 // Raw returns of `episodes` greedy episodes of q on `task`, run as one batch
 // of `episodes` environments seeded with `seed`.

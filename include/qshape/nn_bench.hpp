@@ -8,14 +8,33 @@
 // weight-gradient GEMM of every layer and the input-gradient GEMM of every
 // layer but the first, so with F = sum over layers of 2*in*out*B it costs
 // 3F + (F minus the first layer's share).
+//
+// One actor-critic update is one ActorCriticAgent<float>::train_step (the
+// path training runs), with F(net) as above on the batch B, F1(net) the
+// first layer's share, A the actor and C each critic (nc critics: 2 for TD3,
+// 1 for DDPG). Every step costs
+//   target actor forward F(A) + nc target critic forwards nc F(C)   (targets)
+//   + nc (critic forward F(C) + dW F(C) + dX F(C) - F1(C))         (critics)
+// and every policy_delay-th step (TD3 2, DDPG 1) also the actor update:
+//   actor forward F(A) + critic 1 forward F(C) + critic 1 input gradient
+//   through all its layers F(C) (no dW: the critic is frozen there)
+//   + actor dW F(A) + actor dX F(A) - F1(A).
+// The actor update is amortised over policy_delay: flops() is the mean per
+// train_step, and the timing is the mean over many consecutive train_steps,
+// so a TD3 figure is the mean of a critic-only and a critic+actor step.
+// Target smoothing noise, tanh, the action map, losses, Adam and the Polyak
+// updates are not counted.
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include "qshape/actor_critic.hpp"
 #include "qshape/adam.hpp"
 #include "qshape/mlp.hpp"
+#include "qshape/replay_buffer.hpp"
 
 namespace qshape {
 
@@ -75,6 +94,35 @@ class DqnUpdateBench {
   std::string name_;
 };
 
+// One TD3 or DDPG update (ActorCriticAgent<float>::train_step) on Pendulum
+// shapes (obs 3, action 1, torque space [-2, 2]), SB3 defaults for the algo
+// (TD3: twin critics, policy_delay 2, target noise 0.2 clipped at 0.5; DDPG:
+// one critic, policy_delay 1), actor and critic hidden layers `hidden`, on
+// minibatches of `batch` random transitions from a fixed pool, cycled.
+class ActorCriticUpdateBench {
+ public:
+  ActorCriticUpdateBench(const std::string& algo, std::vector<std::int64_t> hidden, Eigen::Index batch,
+                         std::uint64_t seed = 0);
+  // Performs one train_step.
+  void run();
+  // Counted FLOPs of one train_step, the actor update amortised (see the header comment).
+  double flops() const { return flops_; }
+  // "td3_update actor/critic [400, 300] batch B".
+  const std::string& name() const { return name_; }
+  // Critic loss of the last update.
+  double last_critic_loss() const { return last_loss_; }
+
+ private:
+  static constexpr std::size_t kPoolBatches = 8;
+  std::unique_ptr<ActorCriticAgent<float>> agent_;
+  std::vector<Minibatch> pool_;
+  RandomStream rng_;
+  std::size_t next_batch_ = 0;
+  double flops_ = 0.0;
+  double last_loss_ = 0.0;
+  std::string name_;
+};
+
 // C (n x n) = A (n x n) * B (n x n) in float on one thread: the reference
 // rate the MLP update is compared with.
 class GemmBench {
@@ -99,10 +147,11 @@ struct NnBenchOptions {
   Eigen::Index gemm_size = 1024;
 };
 
-// Times the large GEMM and the DQN updates of [6, 64, 64, 3] batch 32 and
-// [6, 256, 256, 3] batch 128, taking turns within each repetition so that a
-// change in the machine's load hits all three alike; returns the GEMM first,
-// then the updates, each with gemm_gflops set. Throws std::invalid_argument
+// Times the large GEMM, the DQN updates of [6, 64, 64, 3] batch 32 and
+// [6, 256, 256, 3] batch 128 and the TD3 and DDPG updates of actor/critic
+// [400, 300] at batch 100 and 256, taking turns within each repetition so
+// that a change in the machine's load hits all cases alike; returns the GEMM
+// first, then the updates in that order, each with gemm_gflops set. Throws std::invalid_argument
 // for repetitions < 1 or min_seconds < 0.
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options = {});
 

@@ -9,6 +9,7 @@
 #include "qshape/hdf5_io.hpp"
 #include "qshape/mlp.hpp"
 #include "qshape/replay_buffer.hpp"
+#include "qshape/task.hpp"
 #include "qshape/training.hpp"
 
 namespace qshape {
@@ -23,6 +24,9 @@ struct RunInfo {
   std::string method = "scratch";
   std::uint64_t seed = 0;
   std::string config_toml;  // every setting, as TOML
+  std::string source_model;  // transfer methods: path of the source run file ("" for scratch)
+  std::string source_hash;   // transfer methods: network_hash of the source's embedding network
+  std::string z_file;        // shaping methods: path of the Z file
 };
 
 // Writes an MLP as a self-describing group: attribute layer_sizes, the
@@ -34,17 +38,33 @@ void save_mlp(const h5::Group& group, const Mlp<float>& net);
 Mlp<float> load_mlp(const h5::Group& group);
 
 // Writes a run file atomically (a temporary name renamed on success).
-// `networks` lists (name, net) pairs stored under /model/<name>.
+// `networks` lists (name, net) pairs stored under /model/<name>. The task's
+// definition goes to /task (name, env, kind, torques or intervals), so that
+// the file is self-describing for user-defined tasks; task.name must equal
+// info.task (std::invalid_argument otherwise).
+void write_run_file(const std::string& path, const RunInfo& info, const Task& task, const TrainCurves& curves,
+                    const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
+                    const ReplayBuffer* replay);
+// The same for a built-in task: the definition is task_by_name(info.task),
+// which throws for any other name (use the overload above for user tasks).
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
                     const ReplayBuffer* replay);
 
-// The identity and one network of a run file; throws naming the file if it
-// is not a qshape run file of a supported version.
+// The identity, task and one network of a run file; throws naming the file if
+// it is not a qshape run file of a supported version.
 struct LoadedModel {
   RunInfo info;
+  Task task;  // as read_run_task
   Mlp<float> net;
 };
 LoadedModel load_run_model(const std::string& path, const std::string& network);
+// The identity of a run file alone; throws as load_run_model does.
+RunInfo read_run_info(const std::string& path);
+// The task a run trained on: the stored /task definition, validated as a
+// user task is (make_task); for files without /task (written before it was
+// stored) the built-in task named by the root attribute `task`. Throws
+// naming the file if neither works, or if /task's name differs from `task`.
+Task read_run_task(const std::string& path);
 
 }  // namespace qshape

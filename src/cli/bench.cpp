@@ -9,6 +9,7 @@
 #include "env_benchmark.hpp"
 #include "potential_benchmark.hpp"
 #include "qshape/nn_bench.hpp"
+#include "qshape/train_bench.hpp"
 
 namespace qshape::cli {
 
@@ -24,12 +25,12 @@ std::ofstream open_json(const std::string& path) {
 void run_bench_nn(const std::string& json) {
   std::ofstream out;
   if (!json.empty()) out = open_json(json);
-  std::fprintf(stderr, "bench nn: timing a large GEMM and DQN updates (single thread, thread CPU time)...\n");
+  std::fprintf(stderr, "bench nn: timing a large GEMM and DQN, TD3, DDPG updates (single thread, thread CPU time)...\n");
   const auto results = run_nn_bench();
   const double gemm = results.front().gflops;
-  std::printf("%-44s %14s %10s %12s\n", "case", "us/update", "GFLOP/s", "of GEMM");
+  std::printf("%-52s %14s %10s %12s\n", "case", "us/update", "GFLOP/s", "of GEMM");
   for (const auto& r : results)
-    std::printf("%-44s %14.1f %10.1f %11.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
+    std::printf("%-52s %14.1f %10.1f %11.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
                 100.0 * r.gflops / gemm);
   if (!json.empty()) {
     out << "{\n  \"benchmark\": \"nn\",\n  \"results\": [\n";
@@ -82,6 +83,30 @@ void run_bench_potential(const std::string& json) {
   if (!json.empty()) bench::write_potential_bench_json(out, report);
 }
 
+void run_bench_train(const std::string& json, int repetitions) {
+  std::ofstream out;
+  if (!json.empty()) out = open_json(json);
+  std::fprintf(stderr, "bench train: whole training loops with and without shaping (single thread, CPU time, "
+                       "median of %d)...\n", repetitions);
+  const auto results = run_train_bench(repetitions);
+  std::printf("%-36s %8s %8s %12s %12s %14s %14s %9s\n", "case", "steps", "updates", "scratch s", "shaping s",
+              "scratch upd/s", "shaping upd/s", "cost");
+  for (const auto& r : results)
+    std::printf("%-36s %8lld %8lld %12.3f %12.3f %14.0f %14.0f %8.1f%%\n", r.name.c_str(), r.steps, r.updates,
+                r.plain_seconds, r.shaped_seconds, r.plain_updates_per_second, r.shaped_updates_per_second,
+                100.0 * r.shaping_cost());
+  if (!json.empty()) {
+    out << "{\n  \"benchmark\": \"train\",\n  \"repetitions\": " << repetitions << ",\n  \"results\": [\n";
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      const auto& r = results[i];
+      out << "    {\"name\": \"" << r.name << "\", \"steps\": " << r.steps << ", \"updates\": " << r.updates
+          << ", \"scratch_seconds\": " << r.plain_seconds << ", \"shaping_seconds\": " << r.shaped_seconds
+          << ", \"shaping_cost\": " << r.shaping_cost() << "}" << (i + 1 < results.size() ? "," : "") << "\n";
+    }
+    out << "  ]\n}\n";
+  }
+}
+
 }  // namespace
 
 void add_bench_command(CLI::App& app) {
@@ -89,7 +114,7 @@ void add_bench_command(CLI::App& app) {
   cmd->require_subcommand(1);
   auto json = std::make_shared<std::string>();
 
-  auto* nn = cmd->add_subcommand("nn", "DQN update cost next to a large single-thread GEMM");
+  auto* nn = cmd->add_subcommand("nn", "DQN, TD3 and DDPG update cost next to a large single-thread GEMM");
   nn->add_option("--json", *json, "also write the results as JSON");
   nn->callback([json] { run_bench_nn(*json); });
 
@@ -106,6 +131,14 @@ void add_bench_command(CLI::App& app) {
                                                      "large GEMM and memcpy bandwidth");
   potential->add_option("--json", *json, "also write the results as JSON");
   potential->callback([json] { run_bench_potential(*json); });
+
+  auto train_repetitions = std::make_shared<int>(3);
+  auto* train = cmd->add_subcommand("train", "Updates/s of whole training loops with and without reward shaping");
+  train->add_option("--json", *json, "also write the results as JSON");
+  train->add_option("--repetitions", *train_repetitions, "timed runs per case and method (median reported)")
+      ->check(CLI::Range(1, 100))
+      ->capture_default_str();
+  train->callback([json, train_repetitions] { run_bench_train(*json, *train_repetitions); });
 }
 
 }  // namespace qshape::cli

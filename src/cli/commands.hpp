@@ -16,5 +16,8 @@ void add_verify_golden_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
 void add_train_command(CLI::App& app);
 void add_eval_command(CLI::App& app);
+void add_sample_z_command(CLI::App& app);
+void add_potential_command(CLI::App& app);
+void add_experiment_command(CLI::App& app);
 
 }  // namespace qshape::cli

@@ -11,6 +11,9 @@ int main(int argc, char** argv) {
   qshape::cli::add_bench_command(app);
   qshape::cli::add_train_command(app);
   qshape::cli::add_eval_command(app);
+  qshape::cli::add_sample_z_command(app);
+  qshape::cli::add_potential_command(app);
+  qshape::cli::add_experiment_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,10 +1,12 @@
 // qshape train --task T --algo dqn|td3|ddpg --preset P --seed S --steps N --out run.h5
+//              [--method M --source SOURCE.h5 --z Z.h5]
 // qshape eval run.h5 --episodes K
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <limits>
+#include <optional>
 
 #include "commands.hpp"
 #include "qshape/actor_critic.hpp"
@@ -12,6 +14,8 @@
 #include "qshape/run_file.hpp"
 #include "qshape/settings.hpp"
 #include "qshape/task.hpp"
+#include "qshape/transfer.hpp"
+#include "qshape/z_file.hpp"
 
 namespace qshape::cli {
 
@@ -24,6 +28,9 @@ struct TrainOptions {
   std::uint64_t seed = 0;
   std::int64_t steps = 0;
   std::string out;
+  std::string method = "scratch";
+  std::string source;  // source run file, for every method but scratch
+  std::string z;       // Z file, for the shaping methods
   std::string config_file;
   std::vector<std::string> overrides;
   bool save_replay = false;
@@ -59,8 +66,29 @@ Config configure(Config config, const TrainOptions& o) {
 }
 
 void print_start(const TrainOptions& o, const Task& task, std::int64_t total_timesteps) {
-  std::fprintf(stderr, "qshape train: %s on %s, preset %s, seed %llu, %lld steps\n", o.algo.c_str(), task.name.c_str(),
-               o.preset.c_str(), static_cast<unsigned long long>(o.seed), static_cast<long long>(total_timesteps));
+  std::fprintf(stderr, "qshape train: %s on %s, method %s, preset %s, seed %llu, %lld steps\n", o.algo.c_str(),
+               task.name.c_str(), o.method.c_str(), o.preset.c_str(), static_cast<unsigned long long>(o.seed),
+               static_cast<long long>(total_timesteps));
+}
+
+// The method's inputs: the source model and Z, checked against each other
+// and against the target before any training.
+Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetLearner& learner) {
+  check_method(o.method);
+  if (o.method == "scratch" && (!o.source.empty() || !o.z.empty()))
+    throw std::invalid_argument("method scratch takes no --source or --z");
+  if (!method_uses_shaping(o.method) && !o.z.empty())
+    throw std::invalid_argument("method " + o.method + " does not shape rewards; --z is only for shaping methods");
+  std::optional<SourceModel> source;
+  std::optional<ZSet> z;
+  if (!o.source.empty()) source = SourceModel::load(o.source);
+  if (!o.z.empty()) z = load_z_file(o.z);
+  return make_transfer(o.method, learner, task, source ? &*source : nullptr, z ? &*z : nullptr, o.seed);
+}
+
+RunInfo run_info(const TrainOptions& o, const Task& task, const Transfer& transfer, std::string config_toml) {
+  return {task.name, o.algo, o.method, o.seed, std::move(config_toml), transfer.source_model, transfer.source_hash,
+          method_uses_shaping(o.method) ? o.z : std::string()};
 }
 
 void print_summary(const std::string& out, const TrainCurves& curves) {
@@ -72,9 +100,11 @@ void print_summary(const std::string& out, const TrainCurves& curves) {
 
 void train_dqn_run(const TrainOptions& o, const Task& task) {
   const DqnConfig config = configure(dqn_preset(o.preset), o);
+  Transfer transfer = prepare_transfer(o, task, target_learner(config));
   print_start(o, task, config.total_timesteps);
-  const DqnRun run = train_dqn(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress});
-  const RunInfo info{task.name, o.algo, "scratch", o.seed, DqnConfig::schema().to_toml(config)};
+  const DqnRun run =
+      train_dqn(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress}, &transfer);
+  const RunInfo info = run_info(o, task, transfer, DqnConfig::schema().to_toml(config));
   write_run_file(o.out, info, run.curves, {{"q_network", &run.agent->q_network()}},
                  o.save_replay ? run.buffer.get() : nullptr);
   print_summary(o.out, run.curves);
@@ -85,10 +115,11 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   const ActorCriticConfig config = configure(actor_critic_preset(o.algo, o.preset), o);
   if (config.algo != o.algo)
     throw std::invalid_argument("setting algo = \"" + config.algo + "\" contradicts --algo " + o.algo);
+  Transfer transfer = prepare_transfer(o, task, target_learner(config));
   print_start(o, task, config.total_timesteps);
   const ActorCriticRun run =
-      train_actor_critic(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress});
-  const RunInfo info{task.name, o.algo, "scratch", o.seed, ActorCriticConfig::schema().to_toml(config)};
+      train_actor_critic(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress}, &transfer);
+  const RunInfo info = run_info(o, task, transfer, ActorCriticConfig::schema().to_toml(config));
   std::vector<std::string> names{"actor"};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
   std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
@@ -129,6 +160,11 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--seed", o->seed, "seed of the run")->capture_default_str();
   cmd->add_option("--steps", o->steps, "environment steps (overrides total_timesteps)")->check(kPositive);
   cmd->add_option("--out", o->out, "run file to write")->required();
+  cmd->add_option("--method", o->method, "scratch, direct, shaping or direct+shaping")->capture_default_str();
+  cmd->add_option("--source", o->source, "source run file (methods direct, shaping, direct+shaping)")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--z", o->z, "Z file sampled from the source (qshape sample-z; shaping methods)")
+      ->check(CLI::ExistingFile);
   cmd->add_option("--config", o->config_file, "TOML file of settings applied over the preset")->check(CLI::ExistingFile);
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
   cmd->add_flag("--save-replay", o->save_replay, "store the replay buffer in the run file");

@@ -161,6 +161,8 @@ const SettingsSchema<ActorCriticConfig>& ActorCriticConfig::schema() {
     s.add("n_envs", &C::n_envs, 1, 1 << 20, "environments stepped together");
     s.add("eval_freq", &C::eval_freq, 0, kMaxInt, "env steps between greedy evaluations (0: only at the end)");
     s.add("eval_episodes", &C::eval_episodes, 1, 1 << 20, "greedy episodes per evaluation (one batch)");
+    s.add("shaping_scale", &C::shaping_scale, 0.0, kInf,
+          "factor on the shaping term gamma * Phi(s', a') - Phi(s, a) (methods shaping, direct+shaping)");
     return s;
   }();
   return schema;
@@ -189,6 +191,11 @@ ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string
   }
   ActorCriticConfig::schema().apply(config, read_settings_file(path.string()));
   return config;
+}
+
+TargetLearner target_learner(const ActorCriticConfig& c) {
+  return {.algo = c.algo, .net_arch = c.net_arch_actor, .net_arch_critic = c.net_arch_critic,
+          .num_critics = c.num_critics(), .shaping_scale = c.shaping_scale};
 }
 
 UnitActionMap::UnitActionMap(const ActionSpace& space) {
@@ -339,6 +346,16 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
   rewards_ = batch.rewards.template cast<Scalar>();
   terminated_ = batch.terminated.template cast<Scalar>();
   td_target(next_obs_, rewards_, terminated_, rng, target_);
+  if (potential_) {
+    if (batch.phi.size() != batch.obs.cols())
+      throw std::logic_error("actor-critic train_step: shaping needs the minibatch's cached potentials phi");
+    // Phi(s', a') at the action td_target bootstrapped on (next_torque_).
+    phi_next_float_.resize(batch.obs.cols());
+    potential_->evaluate(batch.next_obs, next_torque_.template cast<float>(), phi_next_float_);
+    phi_next_ = phi_next_float_.transpose().template cast<Scalar>();
+    phi_ = batch.phi.template cast<Scalar>();
+    add_shaping_term<Scalar>(target_, terminated_, phi_, phi_next_, config_.gamma, shaping_scale_);
+  }
   ActorCriticStep step{critic_loss_gradient(obs_, torques_, target_), false, std::nan("")};
   for (std::size_t i = 0; i < critics_.size(); ++i) critic_adams_[i].step(critics_[i].parameters(), critics_[i].gradients());
   ++num_updates_;
@@ -350,6 +367,32 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
     polyak_update(target_actor_, actor_, config_.tau);
   }
   return step;
+}
+
+template <class Scalar>
+void ActorCriticAgent<Scalar>::enable_shaping(ShapingPotential* potential, double scale) {
+  if (!potential || !potential->takes_action())
+    throw std::invalid_argument("actor-critic shaping needs an actor-critic source (embeddings z(s, a))");
+  potential_ = potential;
+  shaping_scale_ = scale;
+}
+
+template <class Scalar>
+void ActorCriticAgent<Scalar>::load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics) {
+  const auto copy = [](Mlp<Scalar>& to, const Mlp<float>& from, const std::string& name) {
+    if (to.sizes() != from.sizes())
+      throw std::invalid_argument("initial " + name + " has other layer sizes than the agent's");
+    to.parameters() = from.parameters().template cast<Scalar>();
+  };
+  if (critics.size() != critics_.size())
+    throw std::invalid_argument("initial weights have " + std::to_string(critics.size()) + " critics, the agent " +
+                                std::to_string(critics_.size()));
+  copy(actor_, actor, "actor");
+  hard_update(target_actor_, actor_);
+  for (std::size_t i = 0; i < critics_.size(); ++i) {
+    copy(critics_[i], critics[i], "critic_" + std::to_string(i));
+    hard_update(target_critics_[i], critics_[i]);
+  }
 }
 
 template void actor_unit_actions<float>(const Mlp<float>&, const Eigen::Ref<const ActorCriticMatrix<float>>&,
@@ -405,7 +448,7 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
 }
 
 ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, std::uint64_t seed,
-                                  const ProgressFn& progress) {
+                                  const ProgressFn& progress, Transfer* transfer) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   const auto seconds_since_start = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
@@ -416,10 +459,16 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   const std::size_t obs_dim = env.kObsDim;
   ActorCriticRun run;
   run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task.action_space, seed);
+  if (transfer && transfer->initial_actor) run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics);
+  ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
+  if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale);
+  // With shaping the buffer caches Phi(s, a); its phi_next column stays 0,
+  // since Phi(s', a') depends on the current target actor.
   run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
                                                          .obs_dim = obs_dim,
                                                          .action_kind = ActionKind::continuous,
-                                                         .action_dim = kActionDim});
+                                                         .action_dim = kActionDim,
+                                                         .potentials = potential != nullptr});
   ActorCriticAgent<float>& agent = *run.agent;
   ReplayBuffer& buffer = *run.buffer;
   TrainCurves& curves = run.curves;
@@ -432,6 +481,7 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<float> unit(kActionDim * n);                          // [action_dim][n] scaled actions y
   std::vector<float> torques(kActionDim * n);                       // [action_dim][n] map(y)
+  std::vector<float> phi(potential ? n : 0), phi_next(phi.size());   // shaping: Phi(s, a); 0
   std::deque<double> recent;  // last 100 training returns
   Minibatch minibatch;
 
@@ -481,13 +531,16 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
         noise.reset(i);
         ++episodes;
       }
+      if (potential) potential->evaluate_feature_major(obs.data(), torques.data(), n, phi.data());
       buffer.add_batch({.n = n,
                         .obs = obs,
                         .next_obs = next_obs,
                         .actions = torques,
                         .rewards = {env.out.reward.data(), n},
                         .terminated = {env.out.terminated.data(), n},
-                        .truncated = {env.out.truncated.data(), n}});
+                        .truncated = {env.out.truncated.data(), n},
+                        .phi = phi,
+                        .phi_next = phi_next});
       std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
 
       // Periodic evaluations (SB3 EvalCallback: before this phase's

@@ -37,6 +37,26 @@ AcrobotBatch<float> make_env(const Task& task, std::size_t n, std::uint64_t seed
   return AcrobotBatch<float>(n, seed, AcrobotParams{}, task.action_space);
 }
 
+// After a step: phi <- Phi of the new current observations, which is
+// phi_next for envs that continue and Phi of the reset observation (one
+// batched call over them) for envs whose episode ended.
+void carry_potentials(ShapingPotential& potential, const EnvColumns<float>& out, std::size_t obs_dim, std::size_t n,
+                      const std::vector<float>& phi_next, std::vector<float>& phi, std::vector<float>& reset_obs,
+                      std::vector<float>& reset_phi) {
+  std::copy(phi_next.begin(), phi_next.end(), phi.begin());
+  std::vector<std::size_t> reset;
+  for (std::size_t i = 0; i < n; ++i)
+    if (out.terminated[i] || out.truncated[i]) reset.push_back(i);
+  if (reset.empty()) return;
+  const std::size_t m = reset.size();
+  reset_obs.resize(obs_dim * m);
+  reset_phi.resize(m);
+  for (std::size_t j = 0; j < m; ++j)
+    for (std::size_t k = 0; k < obs_dim; ++k) reset_obs[k * m + j] = out.obs[k * n + reset[j]];
+  potential.evaluate_feature_major(reset_obs.data(), nullptr, m, reset_phi.data());
+  for (std::size_t j = 0; j < m; ++j) phi[reset[j]] = reset_phi[j];
+}
+
 }  // namespace
 
 const SettingsSchema<DqnConfig>& DqnConfig::schema() {
@@ -62,6 +82,8 @@ const SettingsSchema<DqnConfig>& DqnConfig::schema() {
     s.add("loss", &C::loss, {"huber", "mse"}, "TD loss (SB3 DQN: huber)");
     s.add("eval_freq", &C::eval_freq, 0, kMaxInt, "env steps between greedy evaluations (0: only at the end)");
     s.add("eval_episodes", &C::eval_episodes, 1, 1 << 20, "greedy episodes per evaluation (one batch)");
+    s.add("shaping_scale", &C::shaping_scale, 0.0, kInf,
+          "factor on the shaping term gamma * Phi(s', a') - Phi(s, a) (methods shaping, direct+shaping)");
     return s;
   }();
   return schema;
@@ -78,6 +100,11 @@ DqnConfig dqn_preset(const std::string& name) {
   DqnConfig config;
   DqnConfig::schema().apply(config, read_settings_file(path.string()));
   return config;
+}
+
+TargetLearner target_learner(const DqnConfig& c) {
+  return {.algo = "dqn", .net_arch = c.net_arch, .net_arch_critic = {}, .num_critics = 0,
+          .shaping_scale = c.shaping_scale};
 }
 
 double dqn_exploration_rate(const DqnConfig& c, double progress) {
@@ -113,6 +140,11 @@ double DqnAgent::train_step(const Minibatch& batch) {
   target_.infer(batch.next_obs, next_q_, scratch_);
   td_target_ = batch.rewards.array() + (1.0f - batch.terminated.array()) * static_cast<float>(config_.gamma) *
                                            next_q_.colwise().maxCoeff().array();
+  if (shaping_) {
+    if (batch.phi.size() != b || batch.phi_next.size() != b)
+      throw std::logic_error("dqn train_step: shaping needs the minibatch's cached potentials phi and phi_next");
+    add_shaping_term<float>(td_target_, batch.terminated, batch.phi, batch.phi_next, config_.gamma, shaping_scale_);
+  }
   const auto q = q_.forward(batch.obs);
   q_taken_.resize(1, b);
   for (Eigen::Index j = 0; j < b; ++j) q_taken_(0, j) = q(batch.discrete_actions(j), j);
@@ -133,6 +165,18 @@ void DqnAgent::update_target() {
     target_.parameters() = q_.parameters();
   else
     target_.parameters() = tau * q_.parameters() + (1.0f - tau) * target_.parameters();
+}
+
+void DqnAgent::enable_shaping(double scale) {
+  shaping_ = true;
+  shaping_scale_ = scale;
+}
+
+void DqnAgent::load_q_network(const Mlp<float>& q) {
+  if (q.sizes() != q_.sizes())
+    throw std::invalid_argument("dqn: initial Q-network has other layer sizes than the agent's (net_arch and actions)");
+  q_.parameters() = q.parameters();
+  target_.parameters() = q.parameters();
 }
 
 std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int64_t episodes, std::uint64_t seed) {
@@ -171,7 +215,8 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
   return returns;
 }
 
-DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const ProgressFn& progress) {
+DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const ProgressFn& progress,
+                 Transfer* transfer) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   const auto seconds_since_start = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
@@ -182,8 +227,16 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   const std::size_t num_actions = task.action_space.num_actions();
   DqnRun run;
   run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
-  run.buffer = std::make_unique<ReplayBuffer>(
-      ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = obs_dim});
+  if (transfer && transfer->initial_q) run.agent->load_q_network(*transfer->initial_q);
+  ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
+  if (potential) {
+    if (potential->takes_action())
+      throw std::invalid_argument("dqn shaping needs a DQN source (state embeddings z(s)), got a " +
+                                  potential->source().info.algo + " source");
+    run.agent->enable_shaping(transfer->shaping_scale);
+  }
+  run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{
+      .capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = obs_dim, .potentials = potential != nullptr});
   DqnAgent& agent = *run.agent;
   ReplayBuffer& buffer = *run.buffer;
   TrainCurves& curves = run.curves;
@@ -193,6 +246,12 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<std::int32_t> actions(n), greedy(n);
+  // Shaping: Phi(s) of the current observations and Phi(s') of the step's
+  // transitions. Phi(s) of the next step is Phi(s') of this one, except for
+  // envs that reset (their new s is the reset observation).
+  std::vector<float> phi(potential ? n : 0), phi_next(phi.size());
+  std::vector<float> reset_obs, reset_phi;
+  if (potential) potential->evaluate_feature_major(obs.data(), nullptr, n, phi.data());
   std::deque<double> recent;  // last 100 training returns
   Minibatch minibatch;
 
@@ -239,14 +298,18 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
         recent.push_back(env.out.final_return[i]);
         if (recent.size() > 100) recent.pop_front();
       }
+      if (potential) potential->evaluate_feature_major(next_obs.data(), nullptr, n, phi_next.data());
       buffer.add_batch({.n = n,
                         .obs = obs,
                         .next_obs = next_obs,
                         .discrete_actions = actions,
                         .rewards = {env.out.reward.data(), n},
                         .terminated = {env.out.terminated.data(), n},
-                        .truncated = {env.out.truncated.data(), n}});
+                        .truncated = {env.out.truncated.data(), n},
+                        .phi = phi,
+                        .phi_next = phi_next});
       std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
+      if (potential) carry_potentials(*potential, env.out, obs_dim, n, phi_next, phi, reset_obs, reset_phi);
 
       // SB3 _on_step: target update and exploration schedule.
       if (++n_calls % target_every == 0) agent.update_target();

@@ -2,12 +2,14 @@
 
 #include <algorithm>
 #include <ctime>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <utility>
 
 #include "qshape/loss.hpp"
 #include "qshape/rng.hpp"
+#include "qshape/task.hpp"
 
 namespace qshape {
 
@@ -107,6 +109,56 @@ void DqnUpdateBench::run() {
   adam_.step(online_.parameters(), online_.gradients());
 }
 
+ActorCriticUpdateBench::ActorCriticUpdateBench(const std::string& algo, std::vector<std::int64_t> hidden,
+                                               Eigen::Index batch, std::uint64_t seed)
+    : rng_(stream_key(seed, 2)) {
+  if (batch < 1)
+    throw std::invalid_argument("ActorCriticUpdateBench: batch " + std::to_string(batch) + " must be >= 1");
+  ActorCriticConfig config = actor_critic_defaults(algo);
+  config.net_arch_actor = hidden;
+  config.net_arch_critic = hidden;
+  config.batch_size = batch;
+  constexpr Eigen::Index kObs = 3, kAction = 1;
+  const ActionSpace space = ActionSpace::continuous({{-2.0, 2.0}});
+  agent_ = std::make_unique<ActorCriticAgent<float>>(config, static_cast<std::size_t>(kObs), space, seed);
+  RandomStream data(stream_key(seed, 3));
+  pool_.resize(kPoolBatches);
+  for (auto& mb : pool_) {
+    mb.obs.resize(kObs, batch);
+    mb.next_obs.resize(kObs, batch);
+    mb.actions.resize(kAction, batch);
+    fill_uniform(mb.obs, data, -1.0, 1.0);
+    fill_uniform(mb.next_obs, data, -1.0, 1.0);
+    fill_uniform(mb.actions, data, -2.0, 2.0);
+    mb.rewards.resize(batch);
+    for (Eigen::Index j = 0; j < batch; ++j) mb.rewards[j] = static_cast<float>(data.next_uniform(-16.0, 0.0));
+    mb.terminated = Eigen::RowVectorXf::Zero(batch);
+  }
+
+  const auto layer_flops = [batch](const std::vector<Eigen::Index>& sizes, double& total, double& first) {
+    total = 0.0;
+    for (std::size_t l = 0; l + 1 < sizes.size(); ++l)
+      total += 2.0 * static_cast<double>(sizes[l] * sizes[l + 1] * batch);
+    first = 2.0 * static_cast<double>(sizes[0] * sizes[1] * batch);
+  };
+  double fa = 0, fa1 = 0, fc = 0, fc1 = 0;
+  layer_flops(agent_->actor().sizes(), fa, fa1);
+  layer_flops(agent_->critic(0).sizes(), fc, fc1);
+  const auto nc = static_cast<double>(agent_->num_critics());
+  const double every_step = fa + nc * fc + nc * (3.0 * fc - fc1);
+  const double actor_step = 3.0 * fa - fa1 + 2.0 * fc;
+  flops_ = every_step + actor_step / static_cast<double>(config.policy_delay);
+  std::string arch = "[";
+  for (std::size_t i = 0; i < hidden.size(); ++i) arch += (i ? ", " : "") + std::to_string(hidden[i]);
+  name_ = algo + "_update actor/critic " + arch + "] batch " + std::to_string(batch);
+}
+
+void ActorCriticUpdateBench::run() {
+  const Minibatch& mb = pool_[next_batch_ % kPoolBatches];
+  ++next_batch_;
+  last_loss_ = agent_->train_step(mb, rng_).critic_loss;
+}
+
 GemmBench::GemmBench(Eigen::Index n, std::uint64_t seed) : n_(n) {
   if (n < 1) throw std::invalid_argument("GemmBench: size " + std::to_string(n) + " must be >= 1");
   RandomStream rng(stream_key(seed, 1));
@@ -128,25 +180,35 @@ std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {
   GemmBench gemm(options.gemm_size);
   DqnUpdateBench small({6, 64, 64, 3}, 32);
   DqnUpdateBench large({6, 256, 256, 3}, 128);
+  std::vector<std::unique_ptr<ActorCriticUpdateBench>> ac;
+  for (const char* algo : {"td3", "ddpg"})
+    for (const Eigen::Index batch : {100, 256})
+      ac.push_back(std::make_unique<ActorCriticUpdateBench>(algo, std::vector<std::int64_t>{400, 300}, batch));
   // The cases take turns within each repetition, so that a change in the
   // machine's load affects the GEMM and the updates alike.
   std::vector<double> gemm_s, small_s, large_s;
+  std::vector<std::vector<double>> ac_s(ac.size());
   gemm.run();
   small.run();
   large.run();
+  for (auto& c : ac) c->run();
   for (int r = 0; r < options.repetitions; ++r) {
     gemm_s.push_back(seconds_per_call(gemm, options.min_seconds));
     small_s.push_back(seconds_per_call(small, options.min_seconds));
     large_s.push_back(seconds_per_call(large, options.min_seconds));
+    for (std::size_t i = 0; i < ac.size(); ++i) ac_s[i].push_back(seconds_per_call(*ac[i], options.min_seconds));
   }
   const double gemm_seconds = median(gemm_s);
   const double gemm_gflops = gemm.flops() / gemm_seconds * 1e-9;
   std::vector<NnBenchResult> results;
   results.push_back({gemm.name(), gemm_seconds * 1e6, gemm_gflops, gemm_gflops});
-  for (const auto& [update, times] : {std::pair{&small, &small_s}, std::pair{&large, &large_s}}) {
-    const double seconds = median(*times);
-    results.push_back({update->name(), seconds * 1e6, update->flops() / seconds * 1e-9, gemm_gflops});
-  }
+  const auto add = [&](const std::string& name, double flops, const std::vector<double>& times) {
+    const double seconds = median(times);
+    results.push_back({name, seconds * 1e6, flops / seconds * 1e-9, gemm_gflops});
+  };
+  add(small.name(), small.flops(), small_s);
+  add(large.name(), large.flops(), large_s);
+  for (std::size_t i = 0; i < ac.size(); ++i) add(ac[i]->name(), ac[i]->flops(), ac_s[i]);
   return results;
 }
 

@@ -10,6 +10,37 @@ using RowMajorMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eige
 
 std::string layer_name(int k) { return "layer_" + std::to_string(k); }
 
+// /task: the task's definition (docs/hdf5_layout.md, "Task: /task").
+void save_task(const h5::Group& group, const Task& task) {
+  group.set_attr_string("name", task.name);
+  group.set_attr_string("env", task.family_name());
+  const ActionSpace& space = task.action_space;
+  group.set_attr_string("kind", space.is_discrete() ? "discrete" : "continuous");
+  if (space.is_discrete()) {
+    group.write<double>("torques", space.torques());
+  } else {
+    std::vector<double> bounds;  // [n x 2], row-major: low, high of each interval
+    for (const auto& [low, high] : space.intervals()) bounds.insert(bounds.end(), {low, high});
+    group.write<double>("intervals", bounds, space.intervals().size(), 2);
+  }
+}
+
+Task load_task(const h5::Group& group) {
+  const std::string name = group.attr_string("name");
+  const EnvFamily family = env_family_by_name(group.attr_string("env"));
+  const std::string kind = group.attr_string("kind");
+  if (kind == "discrete") return make_task(name, family, ActionSpace::discrete(group.read_1d<double>("torques")));
+  if (kind != "continuous")
+    throw std::runtime_error(group.describe() + ": kind is '" + kind + "', expected \"discrete\" or \"continuous\"");
+  const auto bounds = group.read_2d<double>("intervals");
+  if (bounds.cols != 2)
+    throw std::runtime_error(group.describe() + ": intervals has " + std::to_string(bounds.cols) +
+                             " columns, expected 2 (low, high)");
+  std::vector<TorqueInterval> intervals;
+  for (std::size_t i = 0; i < bounds.rows; ++i) intervals.push_back({bounds.values[2 * i], bounds.values[2 * i + 1]});
+  return make_task(name, family, ActionSpace::continuous(std::move(intervals)));
+}
+
 }  // namespace
 
 void save_mlp(const h5::Group& group, const Mlp<float>& net) {
@@ -51,6 +82,15 @@ Mlp<float> load_mlp(const h5::Group& group) {
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
                     const ReplayBuffer* replay) {
+  write_run_file(path, info, task_by_name(info.task), curves, networks, replay);
+}
+
+void write_run_file(const std::string& path, const RunInfo& info, const Task& task, const TrainCurves& curves,
+                    const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
+                    const ReplayBuffer* replay) {
+  if (task.name != info.task)
+    throw std::invalid_argument("write_run_file " + path + ": run info names task '" + info.task +
+                                "', the task definition is '" + task.name + "'");
   h5::AtomicFileWriter writer(path);
   const auto root = writer.root();
   h5::write_format(root, kRunFormat, kRunFormatVersion);
@@ -59,10 +99,15 @@ void write_run_file(const std::string& path, const RunInfo& info, const TrainCur
   root.set_attr_string("method", info.method);
   root.set_attr_int("seed", static_cast<std::int64_t>(info.seed));
   root.set_attr_string("config", info.config_toml);
+  root.set_attr_string("source_model", info.source_model);
+  root.set_attr_string("source_hash", info.source_hash);
+  root.set_attr_string("z_file", info.z_file);
   root.set_attr_string("status", "complete");
   root.set_attr_double("wall_time", curves.wall_time);
   root.set_attr_int("total_steps", curves.steps);
   root.set_attr_int("updates", curves.updates);
+
+  save_task(root.create_group("task"), task);
 
   const auto model = root.create_group("model");
   for (const auto& [name, net] : networks) save_mlp(model.create_group(name), *net);
@@ -100,9 +145,9 @@ void write_run_file(const std::string& path, const RunInfo& info, const TrainCur
   writer.commit();
 }
 
-LoadedModel load_run_model(const std::string& path, const std::string& network) {
-  const auto file = h5::File::open(path);
-  const auto root = file.root();
+namespace {
+
+RunInfo run_info_of(const std::string& path, const h5::Group& root) {
   try {
     h5::check_format(root, kRunFormat, 1, kRunFormatVersion);
   } catch (const std::exception& e) {
@@ -114,9 +159,57 @@ LoadedModel load_run_model(const std::string& path, const std::string& network) 
   info.method = root.attr_string("method");
   info.seed = static_cast<std::uint64_t>(root.attr_int("seed"));
   info.config_toml = root.attr_string("config");
+  // Written since the transfer methods; absent from older (scratch) run files.
+  for (auto [name, field] : {std::pair{"source_model", &info.source_model}, std::pair{"source_hash", &info.source_hash},
+                             std::pair{"z_file", &info.z_file}})
+    if (root.has_attr(name)) *field = root.attr_string(name);
+  return info;
+}
+
+// The stored /task, or for older files the built-in task named by info.task.
+Task run_task_of(const std::string& path, const h5::Group& root, const RunInfo& info) {
+  if (!root.is_group("task")) {
+    try {
+      return task_by_name(info.task);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(path + ": has no /task definition (written before run files stored it) and " +
+                               e.what());
+    }
+  }
+  Task task = [&] {
+    try {
+      return load_task(root.open_group("task"));
+    } catch (const std::exception& e) {
+      throw std::runtime_error(path + ": malformed /task: " + e.what());
+    }
+  }();
+  if (task.name != info.task)
+    throw std::runtime_error(path + ": /task defines task '" + task.name + "', the root attribute task is '" +
+                             info.task + "'");
+  return task;
+}
+
+}  // namespace
+
+RunInfo read_run_info(const std::string& path) {
+  const auto file = h5::File::open(path);
+  return run_info_of(path, file.root());
+}
+
+Task read_run_task(const std::string& path) {
+  const auto file = h5::File::open(path);
+  const auto root = file.root();
+  return run_task_of(path, root, run_info_of(path, root));
+}
+
+LoadedModel load_run_model(const std::string& path, const std::string& network) {
+  const auto file = h5::File::open(path);
+  const auto root = file.root();
+  RunInfo info = run_info_of(path, root);
+  Task task = run_task_of(path, root, info);
   const std::string group = "model/" + network;
   if (!root.is_group(group)) throw std::runtime_error(path + ": has no network '" + network + "' (/" + group + ")");
-  return {info, load_mlp(root.open_group(group))};
+  return {std::move(info), std::move(task), load_mlp(root.open_group(group))};
 }
 
 }  // namespace qshape

@@ -1,0 +1,73 @@
+// Running an experiment grid (issue 6): every run of a GridConfig, in
+// parallel over runs, each run single-threaded and a pure function of its
+// settings and seed, so the results are the same for any number of jobs.
+//
+// Order: all source runs, then each source's Z (sample_z on the source task),
+// then all target runs. A target run of method m in cell c with grid seed k
+// learns from the source of (c, k). Seeds: a source run trains with seed k;
+// Z is sampled with seed stream_key(k, cell, kZSeedDomain); every target run
+// of (c, k) trains with seed k too, so scratch, direct and shaping start from
+// the same initial networks and exploration streams (common random numbers:
+// the methods' differences are paired, not blurred by initialisation).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "qshape/experiment_config.hpp"
+#include "qshape/mlp.hpp"
+#include "qshape/source_model.hpp"
+#include "qshape/training.hpp"
+#include "qshape/z_file.hpp"
+
+namespace qshape {
+
+// rng.hpp domain of the Z-sampling seeds of a grid.
+inline constexpr std::uint64_t kZSeedDomain = 41;
+
+// What one run of the grid produced.
+struct RunOutcome {
+  enum class Status { Pending, Complete, Failed, Skipped };
+  Status status = Status::Pending;
+  std::string message;   // why it failed or was skipped
+  TrainCurves curves;    // raw returns
+  double wall_time = 0;  // seconds, the whole run (Z sampling included for sources)
+  std::string model_hash;   // network_hash of the run's embedding network (q_network or critic_0)
+  std::string config_toml;  // the run's resolved settings
+  // Source runs only: the trained networks (name, net) and Z.
+  std::vector<std::pair<std::string, Mlp<float>>> networks;
+  std::optional<ZSet> z;
+  std::optional<ZRollout> z_rollout;
+};
+
+// "pending", "complete", "failed" or "skipped".
+std::string status_name(RunOutcome::Status status);
+
+// A progress snapshot, reported after every finished run.
+struct ExperimentProgress {
+  std::size_t done = 0;       // runs finished (any status)
+  std::size_t total = 0;
+  std::size_t failed = 0;     // failed or skipped
+  double elapsed_seconds = 0;
+  const RunSpec* last = nullptr;       // the run that just finished
+  const RunOutcome* last_outcome = nullptr;
+};
+using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
+
+// Runs every run of `grid` with `jobs` worker threads (>= 1), each run on
+// one thread (OpenMP inside a run is set to one thread). A run that throws
+// is recorded as Failed with its message; the targets of a failed source are
+// Skipped (except scratch, which needs no source); the others go on.
+// Returns one outcome per grid.runs entry, in order. `progress` is called
+// after every run, from the worker that ran it, under a lock.
+std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {});
+
+// Writes results.h5 atomically (layout: docs/results_layout.md): the grid
+// text, every run with its curves and attributes, each source's networks and
+// Z, and per cell and method the summary curves across seeds.
+void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes);
+
+}  // namespace qshape

@@ -1,0 +1,111 @@
+// The transfer method's view of a trained source agent (DESIGN.md section 1):
+// the frozen network whose last hidden layer is the embedding, the set Z of
+// source embeddings and values, and the potential Phi they define over
+// target-task states and actions.
+//
+// Embedding networks: a DQN source embeds states, z(s) = the last hidden
+// layer of /model/q_network after its ReLU; an actor-critic source embeds
+// state-action pairs, z(s, a) = the last hidden layer of /model/critic_0 on
+// the input [s; torque]. Actions are always in torque units, so a source
+// critic reads a target task's actions as they are.
+#pragma once
+
+#include "qshape/eigen.hpp"
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "qshape/mlp.hpp"
+#include "qshape/potential.hpp"
+#include "qshape/run_file.hpp"
+#include "qshape/task.hpp"
+
+namespace qshape {
+
+// Content hash of a network, "fnv1a64:" + 16 hex digits: 64-bit FNV-1a over
+// the layer sizes (each as a little-endian int64) followed by the parameter
+// arena (float32 little-endian, PyTorch parameters() order: W_0 column-major
+// as (out x in) ... ). Identifies which model produced a Z file; it is not
+// cryptographic. docs/hdf5_layout.md shows how to recompute it with numpy.
+std::string network_hash(const Mlp<float>& net);
+
+// A trained source agent read from a run file.
+struct SourceModel {
+  std::string path;            // the run file it came from
+  RunInfo info;                // task, algo, seed, config of the source run
+  Task task;                   // the source task
+  std::string network_name;    // "q_network" (dqn) or "critic_0" (td3, ddpg)
+  Mlp<float> embedding_net;    // the network whose last hidden layer is z
+  std::optional<Mlp<float>> actor;  // the source policy of td3/ddpg sources
+  std::vector<Mlp<float>> critics;  // every critic of td3/ddpg sources (critic_0 first), for `direct`
+  std::string model_hash;      // network_hash(embedding_net)
+
+  // Reads a qshape run file; throws naming the file if it is not one, or if
+  // its algo is unknown or a network is missing.
+  static SourceModel load(const std::string& run_path);
+  // A source from networks in memory (a run that just trained): `nets` holds
+  // q_network for dqn, or actor then critic_0, critic_1... for td3/ddpg.
+  // Checks as load does; `path` only names the source in messages.
+  static SourceModel from_networks(std::string path, RunInfo info, Task task, const std::vector<const Mlp<float>*>& nets);
+
+  // True for actor-critic sources, whose embedding reads an action.
+  bool takes_action() const { return actor.has_value(); }
+  // Observation size the network reads.
+  Eigen::Index obs_dim() const;
+  // d, the embedding width.
+  Eigen::Index embedding_dim() const { return embedding_net.embedding_size(); }
+
+  // z (d x B) and the network output (DQN: Q(s, .) num_actions x B;
+  // actor-critic: Q(s, a) 1 x B) for obs (obs_dim x B) and, for
+  // actor-critic sources, torques (1 x B; ignored and may be empty for DQN).
+  // Resizes z and out. Throws std::invalid_argument on shapes that do not fit.
+  void embed(const Eigen::Ref<const Eigen::MatrixXf>& obs, const Eigen::Ref<const Eigen::MatrixXf>& torques,
+             Eigen::MatrixXf& z, Eigen::MatrixXf& out, MlpScratch<float>& scratch) const;
+};
+
+// The set Z, read from a Z file (layout: docs/hdf5_layout.md, "Z file").
+struct ZSet {
+  Eigen::MatrixXf embeddings;  // E (d x |Z|), e_i in column i
+  Eigen::VectorXf values;      // q (|Z|), q_i = Q_source(s_i, a_i)
+  std::string model_hash;      // network_hash of the network that produced it
+  std::string network_name;    // "q_network" or "critic_0"
+  std::string source_task;     // the task the source rollouts ran on
+};
+
+// The potential of the shaped reward on a target task: Phi(s, a) for batches,
+// by the folded form of kernels/potential (one source forward, one dot
+// product per query). Owns scratch memory: one per thread.
+class ShapingPotential {
+ public:
+  // Checks that Z came from this source model (hash), that the embedding
+  // widths agree and that the target task's observations fit the source
+  // network; throws std::invalid_argument naming both sides otherwise.
+  ShapingPotential(SourceModel source, const ZSet& z, const Task& target);
+
+  // True if Phi depends on the action (actor-critic sources).
+  bool takes_action() const { return source_.takes_action(); }
+  const SourceModel& source() const { return source_; }
+  const PotentialModel& model() const { return potential_; }
+
+  // phi (B) = Phi(s_j, a_j) for obs (obs_dim x B) and torques (1 x B; ignored
+  // for DQN sources). phi_j depends on column j alone, whatever B.
+  void evaluate(const Eigen::Ref<const Eigen::MatrixXf>& obs, const Eigen::Ref<const Eigen::MatrixXf>& torques,
+                Eigen::Ref<Eigen::VectorXf> phi);
+  // The same for n observations stored feature-major like environment
+  // batches (obs[k * n + i]) and n torques (null for DQN sources).
+  void evaluate_feature_major(const float* obs, const float* torques, std::size_t n, float* phi);
+
+ private:
+  SourceModel source_;
+  PotentialModel potential_;
+  MlpScratch<float> scratch_;
+  Eigen::MatrixXf z_;    // [d x B]
+  Eigen::MatrixXf out_;  // source network output, unused
+  Eigen::MatrixXf obs_;      // [obs_dim x n] evaluate_feature_major's observations
+  Eigen::MatrixXf torques_;  // [1 x n] its torques
+  Eigen::VectorXf phi_;      // [n] its potentials
+};
+
+}  // namespace qshape

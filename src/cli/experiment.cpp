@@ -1,0 +1,75 @@
+// qshape experiment GRID.toml --out results.h5 [--jobs N]
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+
+#include "commands.hpp"
+#include "qshape/experiment.hpp"
+
+namespace qshape::cli {
+
+namespace {
+
+struct ExperimentOptions {
+  std::string grid;
+  std::string out;
+  int jobs = 1;
+  bool quiet = false;
+};
+
+void print_progress(const ExperimentProgress& p) {
+  const double eta = p.done > 0 ? p.elapsed_seconds / p.done * (p.total - p.done) : 0;
+  const RunOutcome& o = *p.last_outcome;
+  std::string latest = status_name(o.status);
+  if (o.status == RunOutcome::Status::Complete && !o.curves.evals.empty()) {
+    char text[64];
+    std::snprintf(text, sizeof text, "final return %.1f", o.curves.evals.back().mean());
+    latest = text;
+  } else if (!o.message.empty()) {
+    latest += ": " + o.message;
+  }
+  std::fprintf(stderr, "[%zu/%zu] %s (%.1f s): %s  |  %zu failed, elapsed %.0f s, ETA %.0f s\n", p.done, p.total,
+               p.last->id.c_str(), o.wall_time, latest.c_str(), p.failed, p.elapsed_seconds, eta);
+}
+
+void run(const ExperimentOptions& o) {
+  const GridConfig grid = load_grid_config(o.grid);
+  {  // Fail before hours of work, not after, if results.h5 cannot be written.
+    namespace fs = std::filesystem;
+    const fs::path dir = fs::path(o.out).parent_path().empty() ? fs::path(".") : fs::path(o.out).parent_path();
+    if (!fs::is_directory(dir)) throw std::invalid_argument("--out '" + o.out + "': no directory '" + dir.string() + "'");
+  }
+  std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs\n", grid.name.c_str(),
+               grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs);
+  const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress);
+  write_experiment_results(o.out, grid, outcomes);
+  std::size_t bad = 0;
+  for (const auto& outcome : outcomes) bad += outcome.status != RunOutcome::Status::Complete;
+  std::printf("%s: %zu runs, %zu complete, %zu failed or skipped\n", o.out.c_str(), outcomes.size(),
+              outcomes.size() - bad, bad);
+  if (bad > 0) {
+    for (std::size_t i = 0; i < outcomes.size(); ++i)
+      if (outcomes[i].status != RunOutcome::Status::Complete)
+        std::fprintf(stderr, "  %s %s: %s\n", grid.runs[i].id.c_str(), status_name(outcomes[i].status).c_str(),
+                     outcomes[i].message.c_str());
+    throw ExitCode{2};
+  }
+}
+
+}  // namespace
+
+void add_experiment_command(CLI::App& app) {
+  auto* cmd = app.add_subcommand("experiment", "Run an experiment grid (TOML) and write one results file (HDF5)");
+  auto o = std::make_shared<ExperimentOptions>();
+  cmd->add_option("grid", o->grid, "grid config (data/experiments/*.toml; format: docs/experiment_config.md)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--out", o->out, "results file to write")->required();
+  cmd->add_option("--jobs", o->jobs, "runs in parallel (each single-threaded; results do not depend on it)")
+      ->check(CLI::Range(1, 1024))
+      ->capture_default_str();
+  cmd->add_flag("--quiet", o->quiet, "no progress lines");
+  cmd->callback([o] { run(*o); });
+}
+
+}  // namespace qshape::cli

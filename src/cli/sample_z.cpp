@@ -1,0 +1,69 @@
+// qshape sample-z --model SOURCE.h5 --episodes 10 --out Z.h5 [--seed S] [--policy greedy]
+//
+// Rolls out the source policy for n episodes as one batch and writes the set
+// Z and the trajectories to a Z file (docs/hdf5_layout.md, "Z file").
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include "commands.hpp"
+#include "qshape/source_model.hpp"
+#include "qshape/z_file.hpp"
+
+namespace qshape::cli {
+
+namespace {
+
+struct SampleZOptions {
+  std::string model;
+  std::int64_t episodes = 10;
+  std::string out;
+  std::uint64_t seed = 0;
+  std::string policy = "greedy";
+};
+
+// Fails before any work, not after it, if no file can be written at `out`.
+void check_writable(const std::string& option, const std::string& out) {
+  namespace fs = std::filesystem;
+  const fs::path path(out);
+  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
+  std::error_code error;
+  if (!fs::is_directory(directory, error))
+    throw std::invalid_argument(option + " '" + out + "': directory '" + directory.string() + "' does not exist");
+  if (fs::is_directory(path, error)) throw std::invalid_argument(option + " '" + out + "' is a directory");
+}
+
+void run_sample_z(const SampleZOptions& o) {
+  if (o.episodes <= 0) throw std::invalid_argument("--episodes must be positive, got " + std::to_string(o.episodes));
+  check_writable("--out", o.out);
+  const SourceModel source = SourceModel::load(o.model);
+  ZRollout rollout;
+  const ZSet z = sample_z(source, o.episodes, o.seed, o.policy, &rollout);
+  write_z_file(o.out, z, rollout);
+  std::printf("%s: |Z| = %lld pairs, d = %lld (%s of %s on %s, %s), %lld %s episodes, mean return %.2f\n",
+              o.out.c_str(), static_cast<long long>(z.embeddings.cols()), static_cast<long long>(z.embeddings.rows()),
+              z.network_name.c_str(), source.info.algo.c_str(), z.source_task.c_str(), z.model_hash.c_str(),
+              static_cast<long long>(o.episodes), rollout.policy.c_str(), rollout.mean_return());
+}
+
+}  // namespace
+
+void add_sample_z_command(CLI::App& app) {
+  auto* cmd = app.add_subcommand("sample-z", "Roll out a source model and write its set Z (embeddings, values, "
+                                             "trajectories) to a Z file (HDF5)");
+  auto o = std::make_shared<SampleZOptions>();
+  cmd->add_option("--model", o->model, "source run file written by qshape train")->required();
+  // Range-checked in run_sample_z, so that the message names the value.
+  cmd->add_option("--episodes", o->episodes, "source episodes, run as one batch")->capture_default_str();
+  cmd->add_option("--out", o->out, "Z file to write")->required();
+  cmd->add_option("--seed", o->seed, "seed of the environment batch and of the policy noise")->capture_default_str();
+  cmd->add_option("--policy", o->policy,
+                  "greedy, epsilon:<eps> (dqn sources) or gaussian:<std in the actor's scaled space> (td3/ddpg)")
+      ->capture_default_str();
+  cmd->callback([o] { run_sample_z(*o); });
+}
+
+}  // namespace qshape::cli

@@ -1,0 +1,179 @@
+#include "qshape/experiment.hpp"
+
+#include <omp.h>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+#include "qshape/actor_critic.hpp"
+#include "qshape/dqn.hpp"
+#include "qshape/transfer.hpp"
+
+namespace qshape {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+// The grid's Z policy in sample_z's terms: "behaviour" is the exploration the
+// source trained with at the end of its run (DQN: epsilon-greedy with
+// exploration_final_eps; DDPG/TD3: Gaussian noise of action_noise_std, or
+// greedy if the source had no action noise).
+std::string z_policy(const std::string& grid_policy, const AlgoConfig& config) {
+  if (grid_policy != "behaviour") return grid_policy;
+  if (const auto* dqn = std::get_if<DqnConfig>(&config))
+    return "epsilon:" + std::to_string(dqn->exploration_final_eps);
+  const auto& ac = std::get<ActorCriticConfig>(config);
+  return ac.action_noise == "none" ? "greedy" : "gaussian:" + std::to_string(ac.action_noise_std);
+}
+
+RunInfo identity(const RunSpec& run, const std::string& algo, const std::string& config_toml) {
+  RunInfo info;
+  info.task = run.task;
+  info.algo = algo;
+  info.method = run.role == RunRole::Source ? "scratch" : run.method;
+  info.seed = run.seed;
+  info.config_toml = config_toml;
+  return info;
+}
+
+// Trains a source run, then samples its Z.
+void run_source(const GridConfig& grid, const RunSpec& run, RunOutcome& out) {
+  const CellSpec& cell = grid.cells[run.cell];
+  const Task task = task_by_name(run.task);
+  out.config_toml = algo_config_toml(cell.source_config);
+  std::vector<const Mlp<float>*> views;
+  if (const auto* c = std::get_if<DqnConfig>(&cell.source_config)) {
+    DqnRun trained = train_dqn(*c, task, run.seed);
+    out.curves = std::move(trained.curves);
+    out.networks.emplace_back("q_network", trained.agent->q_network());
+  } else {
+    const auto& ac = std::get<ActorCriticConfig>(cell.source_config);
+    ActorCriticRun trained = train_actor_critic(ac, task, run.seed);
+    out.curves = std::move(trained.curves);
+    out.networks.emplace_back("actor", trained.agent->actor());
+    for (std::size_t i = 0; i < trained.agent->num_critics(); ++i)
+      out.networks.emplace_back("critic_" + std::to_string(i), trained.agent->critic(i));
+  }
+  for (const auto& [name, net] : out.networks) views.push_back(&net);
+  const SourceModel source =
+      SourceModel::from_networks(run.id, identity(run, cell.algo, out.config_toml), task, views);
+  out.model_hash = source.model_hash;
+  ZRollout rollout;
+  out.z = sample_z(source, grid.z.episodes, stream_key(run.seed, run.cell, kZSeedDomain),
+                   z_policy(grid.z.policy, cell.source_config), &rollout);
+  out.z_rollout = std::move(rollout);
+}
+
+// Trains a target run with its method, from the finished source `src`.
+void run_target(const GridConfig& grid, const RunSpec& run, const RunSpec& source_run, const RunOutcome& src,
+                RunOutcome& out) {
+  const CellSpec& cell = grid.cells[run.cell];
+  const Task task = task_by_name(run.task);
+  out.config_toml = algo_config_toml(cell.target_config);
+  // Scratch takes nothing from the source (and runs even if the source failed).
+  std::optional<SourceModel> source;
+  if (run.method != "scratch") {
+    std::vector<const Mlp<float>*> views;
+    for (const auto& [name, net] : src.networks) views.push_back(&net);
+    source = SourceModel::from_networks(source_run.id, identity(source_run, cell.algo, src.config_toml),
+                                        task_by_name(source_run.task), views);
+  }
+  const SourceModel* from = source ? &*source : nullptr;
+  const ZSet* z = source ? &*src.z : nullptr;
+  if (const auto* c = std::get_if<DqnConfig>(&cell.target_config)) {
+    Transfer transfer = make_transfer(run.method, target_learner(*c), task, from, z, run.seed);
+    DqnRun trained = train_dqn(*c, task, run.seed, {}, &transfer);
+    out.curves = std::move(trained.curves);
+    out.model_hash = network_hash(trained.agent->q_network());
+  } else {
+    const auto& ac = std::get<ActorCriticConfig>(cell.target_config);
+    Transfer transfer = make_transfer(run.method, target_learner(ac), task, from, z, run.seed);
+    ActorCriticRun trained = train_actor_critic(ac, task, run.seed, {}, &transfer);
+    out.curves = std::move(trained.curves);
+    out.model_hash = network_hash(trained.agent->critic(0));
+  }
+}
+
+}  // namespace
+
+std::string status_name(RunOutcome::Status status) {
+  switch (status) {
+    case RunOutcome::Status::Pending: return "pending";
+    case RunOutcome::Status::Complete: return "complete";
+    case RunOutcome::Status::Failed: return "failed";
+    case RunOutcome::Status::Skipped: return "skipped";
+  }
+  return "unknown";
+}
+
+std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress) {
+  if (jobs < 1) throw std::invalid_argument("jobs must be at least 1, got " + std::to_string(jobs));
+  const auto start = Clock::now();
+  std::vector<RunOutcome> outcomes(grid.runs.size());
+  std::mutex report_lock;
+  std::size_t done = 0, failed = 0;
+
+  const auto finish = [&](std::size_t index, RunOutcome& out, Clock::time_point began) {
+    out.wall_time = seconds_between(began, Clock::now());
+    std::lock_guard lock(report_lock);
+    ++done;
+    if (out.status != RunOutcome::Status::Complete) ++failed;
+    if (progress)
+      progress({done, grid.runs.size(), failed, seconds_between(start, Clock::now()), &grid.runs[index], &out});
+  };
+
+  const auto execute = [&](std::size_t index) {
+    const RunSpec& run = grid.runs[index];
+    RunOutcome& out = outcomes[index];
+    const auto began = Clock::now();
+    try {
+      if (run.role == RunRole::Source) {
+        run_source(grid, run, out);
+      } else {
+        const RunOutcome& src = outcomes[run.source_run];
+        if (src.status != RunOutcome::Status::Complete && run.method != "scratch") {
+          out.status = RunOutcome::Status::Skipped;
+          out.message = "source " + grid.runs[run.source_run].id + " " + status_name(src.status);
+          finish(index, out, began);
+          return;
+        }
+        run_target(grid, run, grid.runs[run.source_run], src, out);
+      }
+      out.status = RunOutcome::Status::Complete;
+    } catch (const std::exception& e) {
+      out.status = RunOutcome::Status::Failed;
+      out.message = e.what();
+    }
+    finish(index, out, began);
+  };
+
+  // One phase: the runs of `role`, pulled by `jobs` workers from a shared counter.
+  const auto run_phase = [&](RunRole role) {
+    std::vector<std::size_t> indices;
+    for (std::size_t i = 0; i < grid.runs.size(); ++i)
+      if (grid.runs[i].role == role) indices.push_back(i);
+    std::atomic<std::size_t> next{0};
+    const auto worker = [&] {
+      const int saved = omp_get_max_threads();
+      omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
+      for (std::size_t k = next++; k < indices.size(); k = next++) execute(indices[k]);
+      omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
+    };
+    const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), indices.size());
+    std::vector<std::thread> threads;
+    for (std::size_t w = 1; w < workers; ++w) threads.emplace_back(worker);
+    if (workers > 0) worker();
+    for (auto& t : threads) t.join();
+  };
+  run_phase(RunRole::Source);
+  run_phase(RunRole::Target);
+  return outcomes;
+}
+
+}  // namespace qshape
