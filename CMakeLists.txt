@@ -59,6 +59,8 @@ add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
 set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
 target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
 target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench ${PROJECT_SOURCE_DIR}/kernels)
+# `qshape report --png` runs tools/plot_results.py from the source tree.
+target_compile_definitions(qshape_cli PRIVATE QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
 
 if(QSHAPE_TESTS)
   enable_testing()

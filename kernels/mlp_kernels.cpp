@@ -258,8 +258,12 @@ void gemm(const Gemm& g) {
       t.a = g.a + ic + pc * g.lda;
       t.bias = (t.finish && g.bias != nullptr) ? g.bias + ic : nullptr;
       const auto& row = kTiles[static_cast<std::size_t>(mv - 1)];
-      for (Index jc = 0; jc < g.n; jc += kNr) {
-        const Index nr = std::min<Index>(kNr, g.n - jc);
+      for (Index jc = 0, nr = 0; jc < g.n; jc += nr) {
+        // Full 6-column tiles; a remainder of 1 or 2 columns is merged with
+        // the last full tile into two tiles of 3 or 4 (a 1- or 2-column tile
+        // loads 4 A vectors for only 4 or 8 multiply-adds).
+        const Index left = g.n - jc;
+        nr = (left > kNr && left < kNr + 3) ? (left + 1) / 2 : std::min<Index>(kNr, left);
         t.b = g.b + pc * g.rsb + jc * g.csb;
         t.c = g.c + ic + jc * g.ldc;
         t.mask = (t.finish && g.mask != nullptr) ? g.mask + ic + jc * g.ldmask : nullptr;
@@ -543,13 +547,25 @@ void adam_update(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoe
     // One pass over the arena, 16 parameters per step (the last masked).
     const __m512 b1 = _mm512_set1_ps(beta1), b2 = _mm512_set1_ps(beta2);
     const __m512 omb1 = _mm512_set1_ps(one_minus_beta1), omb2 = _mm512_set1_ps(one_minus_beta2);
-    const __m512 ns = _mm512_set1_ps(neg_step), e = _mm512_set1_ps(eps);
+    const __m512 ns = _mm512_set1_ps(neg_step), e = _mm512_set1_ps(eps), two = _mm512_set1_ps(2.0f);
     for (Eigen::Index i = 0; i < n; i += 16) {
       const __mmask16 k = avx512::lanes(n - i);
       const __m512 gi = _mm512_maskz_loadu_ps(k, g + i);
       const __m512 mi = _mm512_fmadd_ps(b1, _mm512_maskz_loadu_ps(k, m + i), _mm512_mul_ps(omb1, gi));
       const __m512 vi = _mm512_fmadd_ps(b2, _mm512_maskz_loadu_ps(k, v + i), _mm512_mul_ps(_mm512_mul_ps(omb2, gi), gi));
-      const __m512 step = _mm512_div_ps(mi, _mm512_add_ps(_mm512_sqrt_ps(vi), e));
+      // m / d as m * (1 / d), 1 / d from the 14-bit reciprocal estimate and
+      // one Newton step r (2 - d r): relative error about 2^-28, below half
+      // a float ulp, so the quotient is the division's to within one ulp, at
+      // a fraction of the division's cost (the division and the square root
+      // bound this loop).
+      const __m512 d = _mm512_add_ps(_mm512_sqrt_ps(vi), e);
+      const __m512 r0 = _mm512_rcp14_ps(d);
+      // Where d is 0 or infinite the estimate is exact (inf or 0) and the
+      // Newton step would turn it into NaN: keep the estimate there, so that
+      // m * r is what m / d gives.
+      const __mmask16 exact = _mm512_fpclass_ps_mask(d, 0x1E);  // +-0, +-inf
+      const __m512 r = _mm512_mask_blend_ps(exact, _mm512_mul_ps(r0, _mm512_fnmadd_ps(d, r0, two)), r0);
+      const __m512 step = _mm512_mul_ps(mi, r);
       _mm512_mask_storeu_ps(m + i, k, mi);
       _mm512_mask_storeu_ps(v + i, k, vi);
       _mm512_mask_storeu_ps(p + i, k, _mm512_fmadd_ps(ns, step, _mm512_maskz_loadu_ps(k, p + i)));

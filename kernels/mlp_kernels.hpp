@@ -82,7 +82,9 @@ struct AdamCoefficients {
 // v_hat = v / (1 - b2^t), with both bias corrections folded into the scalars
 // (as torch's own capturable variant does), which costs one division per
 // parameter instead of two.
-// The fast kernel runs with denormals flushed to zero (MXCSR FTZ/DAZ, restored
+// The fast AVX-512 kernel divides as a multiplication by a Newton-refined
+// reciprocal (within one ulp of the division; exact where the divisor is 0
+// or infinite). The fast kernel runs with denormals flushed to zero (MXCSR FTZ/DAZ, restored
 // on return): the moments of a unit that stopped receiving gradient decay
 // through the denormal range, where x86 arithmetic is about 4x slower per
 // element and makes Adam the dearest part of an update. A moment below

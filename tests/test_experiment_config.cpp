@@ -148,7 +148,7 @@ TEST_F(GridConfigTest, SyntaxErrorNamesTheLine) {
 }
 
 TEST_F(GridConfigTest, UnknownKeysAtEveryLevel) {
-  expect_bad("[grids]\nseeds = 2\n", 1, {"unknown section [grids]", "[grid], [evaluation], [z], [[cell]]"});
+  expect_bad("[grids]\nseeds = 2\n", 1, {"unknown section [grids]", "[grid], [evaluation], [z], [task.<name>], [[cell]]"});
   expect_bad("seeds = 2\n" + kHeader + kDqnCell, 1, {"unknown key 'seeds'"});
   expect_bad("[grid]\nseeds = 2\nseed = 3\n" + kDqnCell, 3, {"unknown key 'seed' in [grid]", "name, seeds"});
   expect_bad("[grid]\nseeds = 2\n[evaluation]\neval_every = 5\n" + kDqnCell, 4,
@@ -263,6 +263,26 @@ TEST_F(GridConfigTest, ImpossibleBudgets) {
   expect_bad(kHeader + cell, 12, {"learning_starts = 50000 (from preset paper) >= target_steps = 2000"});
   // An override out of the setting's range (schema bounds).
   expect_bad(kHeader + kDqnCell + "[cell.overrides]\neval_episodes = 0\n", 15, {"eval_episodes", "must be in [1"});
+}
+
+// A grid may define its own target tasks ([task.<name>], as in a task file)
+// and name them in cells; their errors name the line too.
+TEST_F(GridConfigTest, UserTasksDefinedInTheGrid) {
+  const std::string task = "[task.acrobot-positive]\n"  // 6
+                           "env = \"acrobot\"\n"        // 7
+                           "torques = [0.0, 1.0]\n";     // 8
+  std::string cell = kDqnCell;
+  cell.replace(cell.find("acrobot-restricted"), std::string("acrobot-restricted").size(), "acrobot-positive");
+  const GridConfig grid = load(kHeader + task + cell);
+  ASSERT_EQ(grid.user_tasks.size(), 1u);
+  EXPECT_EQ(grid.user_tasks[0].name, "acrobot-positive");
+  EXPECT_EQ(grid.user_tasks[0].action_space.torques(), (std::vector<double>{0.0, 1.0}));
+  EXPECT_EQ(grid.cells[0].target_task, "acrobot-positive");
+  expect_bad(kHeader + "[task.acrobot-positive]\nenv = \"pendulum\"\ntorques = [0.0, 1.0]\n" + cell, 8,
+             {"task 'acrobot-positive'", "give intervals"});
+  expect_bad(kHeader + kDqnCell.substr(0, kDqnCell.find("target_task")) + "target_task = \"acrobot-nowhere\"\n" +
+                 kDqnCell.substr(kDqnCell.find("preset")),
+             9, {"unknown task 'acrobot-nowhere'"});
 }
 
 TEST_F(GridConfigTest, CellNamesAreUnique) {

@@ -704,4 +704,19 @@ TEST(NnBench, DqnUpdateLearnsAndCountsFlops) {
   EXPECT_THROW(qshape::DqnUpdateBench({6, 3}, 0), std::invalid_argument);
 }
 
+TEST(NnBench, ActorCriticUpdateCountsFlopsWithTheActorUpdateAmortised) {
+  // Actor [3, 8, 5, 1], critics [4, 8, 5, 1], batch 4.
+  const double fa = 2.0 * 4 * (3 * 8 + 8 * 5 + 5 * 1), fa1 = 2.0 * 4 * (3 * 8);
+  const double fc = 2.0 * 4 * (4 * 8 + 8 * 5 + 5 * 1), fc1 = 2.0 * 4 * (4 * 8);
+  const double actor_step = (fa + fc + fc) + (2 * fa - fa1);  // forwards, critic dX, actor dW + dX
+  qshape::ActorCriticUpdateBench td3("td3", {8, 5}, 4);
+  EXPECT_DOUBLE_EQ(td3.flops(), fa + 2 * fc + 2 * (3 * fc - fc1) + actor_step / 2);
+  qshape::ActorCriticUpdateBench ddpg("ddpg", {8, 5}, 4);
+  EXPECT_DOUBLE_EQ(ddpg.flops(), fa + fc + (3 * fc - fc1) + actor_step);
+  for (int i = 0; i < 20; ++i) td3.run();
+  EXPECT_TRUE(std::isfinite(td3.last_critic_loss()));
+  EXPECT_NE(td3.name().find("td3_update actor/critic [8, 5] batch 4"), std::string::npos);
+  EXPECT_THROW(qshape::ActorCriticUpdateBench("td3", {8}, 0), std::invalid_argument);
+}
+
 }  // namespace

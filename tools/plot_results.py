@@ -7,12 +7,15 @@ of each run's moving-averaged training returns, and mean +- sample std
 x = episodes (default, as the paper) or environment steps (--x steps).
 Reads only the HDF5 file (h5py, numpy, matplotlib with the Agg backend).
 
+Only the target methods are drawn (the "source" group trained on another
+task, with another budget); --with-source adds it.
+
 Unless --all-points, only points where all runs that have any value
 contribute are drawn: on the episodes axis the curve stops where the first
 run runs out of episodes (beyond it the mean is of the survivors only), on
 the steps axis it starts once every run has finished an episode.
 
-    tools/plot_results.py results.h5 --out figure.png [--x steps] [--band ci]
+    tools/plot_results.py results.h5 --out figure.png [--x steps] [--band ci] [--with-source]
 """
 import argparse
 import math
@@ -39,6 +42,8 @@ def parse_args(argv):
                    help="band: mean +- sample std (default) or the bootstrap CI of the mean")
     p.add_argument("--all-points", action="store_true",
                    help="also plot points where only some runs have a value (default: cut them)")
+    p.add_argument("--with-source", action="store_true",
+                   help="also plot the source runs (method 'source', on the source task)")
     p.add_argument("--dpi", type=int, default=120)
     return p.parse_args(argv)
 
@@ -83,6 +88,8 @@ def main(argv):
             ax = axes[index // columns][index % columns]
             group = summary[cell]
             for method in sorted(group.keys(), key=method_key):
+                if method == "source" and not args.with_source:
+                    continue
                 m = group[method]
                 s = m[args.x]
                 x = s["x"][()]

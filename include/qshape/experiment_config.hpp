@@ -9,6 +9,9 @@
 //   [evaluation]               # optional; each key overrides the presets'
 //   eval_freq = 5000           # env steps between greedy evaluations (0: only at the end)
 //   eval_episodes = 10         # greedy episodes per evaluation (>= 1)
+//   [task.<name>]              # optional, any number: user-defined tasks, as in a
+//   env = "acrobot"            # task file (data/tasks/example.toml): env and
+//   torques = [0.0, 1.0]       # torques, or env = "pendulum" and intervals
 //   [z]                        # optional
 //   episodes = 10              # source episodes rolled out to build Z (>= 1)
 //   policy = "greedy"          # "greedy", "behaviour" (the source's training-time exploration),
@@ -108,6 +111,7 @@ struct GridConfig {
   std::string origin;  // the file path (or the origin given to parse_grid_config)
   std::string text;    // the full text of the file, as read (stored in results files)
   std::vector<std::uint64_t> seeds;
+  std::vector<Task> user_tasks;  // the grid's [task.<name>] tables (task.hpp, "task files")
   EvalSchedule evaluation;
   ZSettings z;
   std::vector<CellSpec> cells;

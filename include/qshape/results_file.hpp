@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "qshape/hdf5_io.hpp"
+#include "qshape/run_file.hpp"
 #include "qshape/stats.hpp"
 #include "qshape/training.hpp"
 
@@ -27,13 +28,7 @@ inline constexpr std::int64_t kResultsFormatVersion = 1;
 // grid_config).
 void write_results_header(const h5::Group& root, const std::string& grid_name, const std::string& grid_config_text);
 
-// Writes one run's curves under `run`: curves/train/{episode_return,
-// episode_length, end_step, wall_time} and curves/eval/{step, mean_return,
-// returns} exactly as a run file does, and the attributes total_steps,
-// updates and wall_time of `run`.
-void write_run_curves(const h5::Group& run, const TrainCurves& curves);
-// Reads what write_run_curves wrote; throws naming the group if malformed.
-TrainCurves read_run_curves(const h5::Group& run);
+// The curves of each run: write_run_curves / read_run_curves (run_file.hpp).
 
 // How the summary curves are computed.
 struct SummaryOptions {

@@ -37,6 +37,15 @@ void save_mlp(const h5::Group& group, const Mlp<float>& net);
 // Reads an MLP written by save_mlp; throws naming the group on a malformed one.
 Mlp<float> load_mlp(const h5::Group& group);
 
+// Writes one run's curves under `run`: curves/train/{episode_return,
+// episode_length, end_step, wall_time} and curves/eval/{step, mean_return,
+// returns} (docs/hdf5_layout.md, "Learning curve" and "Evaluations") and the
+// attributes total_steps, updates and wall_time of `run`: the root of a run
+// file, or one run's group in a results file.
+void write_run_curves(const h5::Group& run, const TrainCurves& curves);
+// Reads what write_run_curves wrote; throws naming the group if malformed.
+TrainCurves read_run_curves(const h5::Group& run);
+
 // Writes a run file atomically (a temporary name renamed on success).
 // `networks` lists (name, net) pairs stored under /model/<name>. The task's
 // definition goes to /task (name, env, kind, torques or intervals), so that

@@ -4,6 +4,11 @@
 
 #include <CLI/CLI.hpp>
 
+#include <string>
+#include <vector>
+
+#include "qshape/task.hpp"
+
 namespace qshape::cli {
 
 // Thrown by a handler that has already printed its outcome and must only
@@ -12,6 +17,12 @@ struct ExitCode {
   int code;
 };
 
+// Fails before any work, not after it, if `out` (the value of `option`)
+// cannot be written: its directory must exist and it must not be a directory.
+void check_output_path(const std::string& option, const std::string& out);
+// The user-defined tasks of every task file (task.hpp, read_task_file).
+std::vector<Task> read_user_tasks(const std::vector<std::string>& files);
+
 void add_verify_golden_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
 void add_train_command(CLI::App& app);
@@ -19,5 +30,6 @@ void add_eval_command(CLI::App& app);
 void add_sample_z_command(CLI::App& app);
 void add_potential_command(CLI::App& app);
 void add_experiment_command(CLI::App& app);
+void add_report_command(CLI::App& app);
 
 }  // namespace qshape::cli

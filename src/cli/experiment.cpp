@@ -1,7 +1,6 @@
 // qshape experiment GRID.toml --out results.h5 [--jobs N]
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
 
 #include "commands.hpp"
 #include "qshape/experiment.hpp"
@@ -34,11 +33,7 @@ void print_progress(const ExperimentProgress& p) {
 
 void run(const ExperimentOptions& o) {
   const GridConfig grid = load_grid_config(o.grid);
-  {  // Fail before hours of work, not after, if results.h5 cannot be written.
-    namespace fs = std::filesystem;
-    const fs::path dir = fs::path(o.out).parent_path().empty() ? fs::path(".") : fs::path(o.out).parent_path();
-    if (!fs::is_directory(dir)) throw std::invalid_argument("--out '" + o.out + "': no directory '" + dir.string() + "'");
-  }
+  check_output_path("--out", o.out);  // before hours of work, not after
   std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs\n", grid.name.c_str(),
                grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs);
   const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress);

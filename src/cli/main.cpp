@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   qshape::cli::add_sample_z_command(app);
   qshape::cli::add_potential_command(app);
   qshape::cli::add_experiment_command(app);
+  qshape::cli::add_report_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

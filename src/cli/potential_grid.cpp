@@ -37,6 +37,7 @@ struct PotentialOptions {
   std::string model;
   std::string z;
   std::string task;
+  std::vector<std::string> task_files;  // user-defined tasks
   std::string out;
   std::int64_t grid = 101;
   std::int64_t actions = 9;
@@ -57,16 +58,6 @@ std::vector<double> linspace(double low, double high, std::size_t n) {
   return v;
 }
 
-void check_writable(const std::string& out) {
-  namespace fs = std::filesystem;
-  const fs::path path(out);
-  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  std::error_code error;
-  if (!fs::is_directory(directory, error))
-    throw std::invalid_argument("--out '" + out + "': directory '" + directory.string() + "' does not exist");
-  if (fs::is_directory(path, error)) throw std::invalid_argument("--out '" + out + "' is a directory");
-}
-
 // The M torques of an actor-critic grid: y_k = -1 + 2k / (M - 1) (y = 0 for
 // M = 1) of the actor's scaled space, placed by UnitActionMap, so they are
 // evenly spaced along the union of the target intervals laid end to end.
@@ -81,8 +72,8 @@ std::vector<double> grid_torques(const Task& target, std::size_t m) {
 void run_potential(const PotentialOptions& o) {
   if (o.grid < 2) throw std::invalid_argument("--grid must be at least 2, got " + std::to_string(o.grid));
   if (o.actions < 1) throw std::invalid_argument("--actions must be at least 1, got " + std::to_string(o.actions));
-  check_writable(o.out);
-  const Task target = task_by_name(o.task);
+  check_output_path("--out", o.out);
+  const Task target = find_task(o.task, read_user_tasks(o.task_files));
   SourceModel source = SourceModel::load(o.model);
   const ZSet z = load_z_file(o.z);
   ShapingPotential potential(source, z, target);  // refuses a Z of another model, or a task that does not fit
@@ -206,6 +197,7 @@ void add_potential_command(CLI::App& app) {
   cmd->add_option("--model", o->model, "source run file written by qshape train")->required();
   cmd->add_option("--z", o->z, "Z file written by qshape sample-z from that model")->required();
   cmd->add_option("--task", o->task, "target task (its family must be the source's)")->required();
+  cmd->add_option("--tasks", o->task_files, "TOML file of user-defined tasks (repeatable)")->check(CLI::ExistingFile);
   cmd->add_option("--out", o->out, "potential file to write")->required();
   cmd->add_option("--grid", o->grid, "grid points per state axis (N x N states)")->capture_default_str();
   cmd->add_option("--actions", o->actions, "torques spanning the target action space (actor-critic sources)")

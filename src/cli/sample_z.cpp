@@ -25,20 +25,9 @@ struct SampleZOptions {
   std::string policy = "greedy";
 };
 
-// Fails before any work, not after it, if no file can be written at `out`.
-void check_writable(const std::string& option, const std::string& out) {
-  namespace fs = std::filesystem;
-  const fs::path path(out);
-  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  std::error_code error;
-  if (!fs::is_directory(directory, error))
-    throw std::invalid_argument(option + " '" + out + "': directory '" + directory.string() + "' does not exist");
-  if (fs::is_directory(path, error)) throw std::invalid_argument(option + " '" + out + "' is a directory");
-}
-
 void run_sample_z(const SampleZOptions& o) {
   if (o.episodes <= 0) throw std::invalid_argument("--episodes must be positive, got " + std::to_string(o.episodes));
-  check_writable("--out", o.out);
+  check_output_path("--out", o.out);
   const SourceModel source = SourceModel::load(o.model);
   ZRollout rollout;
   const ZSet z = sample_z(source, o.episodes, o.seed, o.policy, &rollout);

@@ -32,6 +32,7 @@ struct TrainOptions {
   std::string source;  // source run file, for every method but scratch
   std::string z;       // Z file, for the shaping methods
   std::string config_file;
+  std::vector<std::string> task_files;  // user-defined tasks (task.hpp, "task files")
   std::vector<std::string> overrides;
   bool save_replay = false;
   bool quiet = false;
@@ -43,17 +44,6 @@ void print_progress(const Progress& p) {
   std::fprintf(stderr, "steps %lld/%lld  episodes %lld  mean return (last 100) %.1f  %.0f steps/s  ETA %.0f s\n",
                static_cast<long long>(p.steps), static_cast<long long>(p.total_steps),
                static_cast<long long>(p.episodes), p.recent_mean_return, rate, eta);
-}
-
-// Fails before training, not after it, if the run file cannot go to `out`.
-void check_out_path(const std::string& out) {
-  namespace fs = std::filesystem;
-  const fs::path path(out);
-  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  std::error_code error;
-  if (!fs::is_directory(directory, error))
-    throw std::invalid_argument("--out '" + out + "': directory '" + directory.string() + "' does not exist");
-  if (fs::is_directory(path, error)) throw std::invalid_argument("--out '" + out + "' is a directory");
 }
 
 // The preset, then the --config file, then the --set overrides, then --steps.
@@ -105,7 +95,7 @@ void train_dqn_run(const TrainOptions& o, const Task& task) {
   const DqnRun run =
       train_dqn(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress}, &transfer);
   const RunInfo info = run_info(o, task, transfer, DqnConfig::schema().to_toml(config));
-  write_run_file(o.out, info, run.curves, {{"q_network", &run.agent->q_network()}},
+  write_run_file(o.out, info, task, run.curves, {{"q_network", &run.agent->q_network()}},
                  o.save_replay ? run.buffer.get() : nullptr);
   print_summary(o.out, run.curves);
 }
@@ -124,13 +114,13 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
   std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) networks.push_back({names[i + 1], &run.agent->critic(i)});
-  write_run_file(o.out, info, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr);
+  write_run_file(o.out, info, task, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr);
   print_summary(o.out, run.curves);
 }
 
 void run_train(const TrainOptions& o) {
-  const Task task = task_by_name(o.task);
-  check_out_path(o.out);
+  const Task task = find_task(o.task, read_user_tasks(o.task_files));
+  check_output_path("--out", o.out);
   if (o.algo == "dqn")
     train_dqn_run(o, task);
   else if (o.algo == "td3" || o.algo == "ddpg")
@@ -165,6 +155,8 @@ void add_train_command(CLI::App& app) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--z", o->z, "Z file sampled from the source (qshape sample-z; shaping methods)")
       ->check(CLI::ExistingFile);
+  cmd->add_option("--tasks", o->task_files, "TOML file of user-defined tasks (data/tasks/example.toml; repeatable)")
+      ->check(CLI::ExistingFile);
   cmd->add_option("--config", o->config_file, "TOML file of settings applied over the preset")->check(CLI::ExistingFile);
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
   cmd->add_flag("--save-replay", o->save_replay, "store the replay buffer in the run file");
@@ -185,7 +177,7 @@ void add_eval_command(CLI::App& app) {
     // /model/actor (no exploration noise).
     const bool actor_critic = run_file_algo(*path) == "td3" || run_file_algo(*path) == "ddpg";
     const LoadedModel model = load_run_model(*path, actor_critic ? "actor" : "q_network");
-    const Task task = task_by_name(model.info.task);
+    const Task& task = model.task;  // stored in the run file, so user tasks need no task file here
     const auto returns = actor_critic ? evaluate_actor(model.net, task, *episodes, *seed)
                                       : evaluate_dqn(model.net, task, *episodes, *seed);
     const auto s = return_stats(returns);

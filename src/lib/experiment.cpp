@@ -45,7 +45,7 @@ RunInfo identity(const RunSpec& run, const std::string& algo, const std::string&
 // Trains a source run, then samples its Z.
 void run_source(const GridConfig& grid, const RunSpec& run, RunOutcome& out) {
   const CellSpec& cell = grid.cells[run.cell];
-  const Task task = task_by_name(run.task);
+  const Task task = find_task(run.task, grid.user_tasks);
   out.config_toml = algo_config_toml(cell.source_config);
   std::vector<const Mlp<float>*> views;
   if (const auto* c = std::get_if<DqnConfig>(&cell.source_config)) {
@@ -74,7 +74,7 @@ void run_source(const GridConfig& grid, const RunSpec& run, RunOutcome& out) {
 void run_target(const GridConfig& grid, const RunSpec& run, const RunSpec& source_run, const RunOutcome& src,
                 RunOutcome& out) {
   const CellSpec& cell = grid.cells[run.cell];
-  const Task task = task_by_name(run.task);
+  const Task task = find_task(run.task, grid.user_tasks);
   out.config_toml = algo_config_toml(cell.target_config);
   // Scratch takes nothing from the source (and runs even if the source failed).
   std::optional<SourceModel> source;
@@ -82,7 +82,7 @@ void run_target(const GridConfig& grid, const RunSpec& run, const RunSpec& sourc
     std::vector<const Mlp<float>*> views;
     for (const auto& [name, net] : src.networks) views.push_back(&net);
     source = SourceModel::from_networks(source_run.id, identity(source_run, cell.algo, src.config_toml),
-                                        task_by_name(source_run.task), views);
+                                        find_task(source_run.task, grid.user_tasks), views);
   }
   const SourceModel* from = source ? &*source : nullptr;
   const ZSet* z = source ? &*src.z : nullptr;

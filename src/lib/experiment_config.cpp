@@ -1,5 +1,7 @@
 #include "qshape/experiment_config.hpp"
 
+#include "task_toml.hpp"
+
 #include <toml++/toml.h>
 
 #include <algorithm>
@@ -50,6 +52,8 @@ std::int64_t learning_starts_of(const AlgoConfig& config) {
 class Parser {
  public:
   explicit Parser(std::string origin) : origin_(std::move(origin)) {}
+  // The grid's [task.<name>] tasks, once parsed (task_of looks there after the built-ins).
+  const std::vector<Task>* user_tasks_ = nullptr;
 
   std::string where(const toml::node& node) const { return where(node.source().begin.line); }
   std::string where(std::uint32_t line) const { return origin_ + ":" + std::to_string(line); }
@@ -176,9 +180,12 @@ class Parser {
     grid.text = std::string(text);
 
     for (const auto& [key, node] : ordered(root))
-      if (!contains({"grid", "evaluation", "z", "cell"}, key))
+      if (!contains({"grid", "evaluation", "z", "task", "cell"}, key))
         fail(*node, "unknown " + std::string(node->is_table() ? "section [" + key + "]" : "key '" + key + "'") +
-                        "; known sections: [grid], [evaluation], [z], [[cell]]");
+                        "; known sections: [grid], [evaluation], [z], [task.<name>], [[cell]]");
+    // User-defined tasks first: cells may name them.
+    if (const toml::node* node = root.get("task")) grid.user_tasks = detail::tasks_from_toml(*node, origin_);
+    user_tasks_ = &grid.user_tasks;
 
     const toml::node* grid_node = root.get("grid");
     if (!grid_node) throw std::invalid_argument(where(1) + ": no [grid] section (it holds name and seeds)");
@@ -333,7 +340,7 @@ class Parser {
 
   Task task_of(const toml::node& node, const std::string& name) const {
     try {
-      return task_by_name(name);
+      return find_task(name, *user_tasks_);
     } catch (const std::invalid_argument& e) {
       fail(node, e.what());
     }

@@ -41,67 +41,6 @@ void write_results_header(const h5::Group& root, const std::string& grid_name, c
   root.set_attr_string("grid_config", grid_config_text);
 }
 
-void write_run_curves(const h5::Group& run, const TrainCurves& curves) {
-  const auto train = run.create_group("curves/train");
-  const std::size_t e = curves.episodes.size();
-  std::vector<double> returns(e), wall(e);
-  std::vector<std::int64_t> lengths(e), end_steps(e);
-  for (std::size_t i = 0; i < e; ++i) {
-    returns[i] = curves.episodes[i].episode_return;
-    lengths[i] = curves.episodes[i].length;
-    end_steps[i] = curves.episodes[i].end_step;
-    wall[i] = curves.episodes[i].wall_time;
-  }
-  train.write<double>("episode_return", returns);
-  train.write<std::int64_t>("episode_length", lengths);
-  train.write<std::int64_t>("end_step", end_steps);
-  train.write<double>("wall_time", wall);
-
-  const auto eval = run.create_group("curves/eval");
-  const std::size_t k = curves.evals.empty() ? 0 : curves.evals.front().returns.size();
-  std::vector<std::int64_t> steps;
-  std::vector<double> means, all;
-  for (const auto& r : curves.evals) {
-    if (r.returns.size() != k)
-      throw std::invalid_argument("write_run_curves: evaluations have different episode counts (" +
-                                  std::to_string(r.returns.size()) + " and " + std::to_string(k) + ")");
-    steps.push_back(r.step);
-    means.push_back(r.returns.empty() ? kNaN : r.mean());
-    all.insert(all.end(), r.returns.begin(), r.returns.end());
-  }
-  eval.write<std::int64_t>("step", steps);
-  eval.write<double>("mean_return", means);
-  eval.write<double>("returns", all, curves.evals.size(), k);
-
-  run.set_attr_int("total_steps", curves.steps);
-  run.set_attr_int("updates", curves.updates);
-  run.set_attr_double("wall_time", curves.wall_time);
-}
-
-TrainCurves read_run_curves(const h5::Group& run) {
-  TrainCurves curves;
-  const auto returns = run.read_1d<double>("curves/train/episode_return");
-  const auto lengths = run.read_1d<std::int64_t>("curves/train/episode_length");
-  const auto end_steps = run.read_1d<std::int64_t>("curves/train/end_step");
-  const auto wall = run.read_1d<double>("curves/train/wall_time");
-  const std::size_t e = returns.size();
-  if (lengths.size() != e || end_steps.size() != e || wall.size() != e)
-    throw std::runtime_error(run.describe() + ": curves/train datasets differ in length");
-  for (std::size_t i = 0; i < e; ++i) curves.episodes.push_back({returns[i], lengths[i], end_steps[i], wall[i]});
-  const auto steps = run.read_1d<std::int64_t>("curves/eval/step");
-  const auto all = run.read_2d<double>("curves/eval/returns");
-  if (all.rows != steps.size())
-    throw std::runtime_error(run.describe() + ": curves/eval/returns has " + std::to_string(all.rows) +
-                             " rows but step has " + std::to_string(steps.size()));
-  for (std::size_t v = 0; v < steps.size(); ++v)
-    curves.evals.push_back({steps[v], std::vector<double>(all.values.begin() + static_cast<std::ptrdiff_t>(v * all.cols),
-                                                          all.values.begin() + static_cast<std::ptrdiff_t>((v + 1) * all.cols))});
-  curves.steps = run.attr_int("total_steps");
-  curves.updates = run.attr_int("updates");
-  curves.wall_time = run.attr_double("wall_time");
-  return curves;
-}
-
 MethodSummary summarise_method(const std::vector<const TrainCurves*>& runs, const SummaryOptions& options) {
   if (options.step_interval < 0) throw std::invalid_argument("summarise_method: step_interval must be >= 0");
   if (options.step_interval == 0 && options.step_points <= 0)

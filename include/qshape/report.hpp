@@ -1,0 +1,143 @@
+// The report of an experiment grid (issue 6): per cell, each method's final
+// return, area under the learning curve and steps to a threshold, with
+// bootstrap confidence intervals, and the comparisons that answer the
+// paper's question (does shaping beat learning from scratch, and direct
+// transfer?). Everything is read from a results file (docs/results_layout.md,
+// "Report"): /runs/<i> attributes and curves, and the /summary steps axes.
+//
+// Definitions (per run; only runs with status "complete" count):
+// - final return: the mean return of the run's last greedy evaluation
+//   (curves/eval/mean_return[-1]).
+// - AUC: stats::normalised_auc of the run's training returns smoothed with the
+//   /summary window (W = 7, centred, over episodes) and resampled onto the
+//   method's /summary steps axis (stats::resample_on_steps), over the points
+//   from the first at which every complete run of the same cell and role has
+//   finished an episode to the budget: the mean smoothed training return over
+//   (almost all of) training, in return units. The same range for every
+//   target method of a cell, so methods compare.
+// - steps to threshold: the end step of the first training episode whose
+//   smoothed return is >= the threshold (stats::first_reach over the
+//   episodes' end steps), or "never". Per (cell, method): how many runs reach
+//   it, and the median over all complete runs with "never" counting as later
+//   than any step (so the median is "never" unless at least half reach it).
+// - across runs: mean, sample std (n - 1), n, and the percentile bootstrap CI
+//   of the mean (stats::bootstrap_mean_ci).
+// - comparisons (method vs baseline, in the same cell): difference of the
+//   means with stats::bootstrap_mean_difference_ci (runs resampled
+//   independently, which ignores the pairing by seed: conservative), and
+//   stats::probability_of_improvement over the pairs of runs, for AUC and for
+//   final return.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <limits>
+#include <map>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "qshape/stats.hpp"
+
+namespace qshape {
+
+// How the report is computed.
+struct ReportOptions {
+  // Thresholds of "steps to threshold". Key: a cell name, an algorithm
+  // ("dqn", "td3", "ddpg") or a task family ("acrobot", "pendulum"); for a
+  // cell the first found in that order wins, else default_threshold().
+  std::map<std::string, double> thresholds;
+  std::size_t resamples = 10000;  // bootstrap resamples of every CI
+  double confidence = 0.95;       // level of every CI
+  std::uint64_t seed = 0;         // bootstrap seed (the same for every CI)
+};
+
+// The default threshold of a task's family: acrobot -100 (Gymnasium's
+// Acrobot-v1 reward threshold), pendulum -200 (a swing-up held upright for
+// most of the episode); NaN (no threshold) for any other task. The family is
+// the name's prefix ("acrobot-restricted" is acrobot).
+double default_threshold(const std::string& task);
+
+inline constexpr double kReportNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Mean, spread and CI of one quantity over runs; n = 0: every value NaN.
+struct Estimate {
+  std::size_t n = 0;
+  double mean = kReportNaN;
+  double std = kReportNaN;  // sample std; NaN for n < 2
+  stats::Interval ci{kReportNaN, kReportNaN};
+};
+
+// Estimate of the finite values of `values` (NaNs are dropped).
+Estimate estimate(const std::vector<double>& values, std::uint64_t seed, std::size_t resamples, double confidence);
+
+// One run of the file, as the report sees it.
+struct ReportRun {
+  std::size_t index = 0;  // i of /runs/<i>
+  std::string run_id, cell, method, role, task, status;
+  std::int64_t seed = 0;
+  double final_return = kReportNaN;         // NaN if not complete or no evaluation
+  double auc = kReportNaN;                  // NaN if not complete or no episode
+  std::optional<double> steps_to_threshold; // nullopt: never, or not complete
+};
+
+// The statistics of one (cell, method).
+struct MethodReport {
+  std::string method;
+  std::string task;
+  std::size_t runs = 0;      // runs in the file
+  std::size_t complete = 0;  // of them complete
+  Estimate final_return;
+  Estimate auc;
+  std::size_t reached = 0;                   // complete runs that reach the threshold
+  std::optional<double> median_steps;        // nullopt: "never" (or no threshold)
+  double auc_from_step = 0, auc_to_step = 0; // the AUC's range of environment steps
+};
+
+// "method vs baseline" on one metric ("auc" or "final_return").
+struct Comparison {
+  std::string metric, method, baseline;
+  std::size_t n_method = 0, n_baseline = 0;
+  double mean_method = kReportNaN, mean_baseline = kReportNaN;
+  double difference = kReportNaN;                  // mean_method - mean_baseline
+  stats::Interval ci{kReportNaN, kReportNaN};      // bootstrap CI of the difference
+  double probability_of_improvement = kReportNaN;  // P(method run > baseline run) + P(=)/2
+};
+
+// The pairs compared in each cell (when both have complete runs):
+// shaping vs scratch, shaping vs direct, direct+shaping vs scratch.
+const std::vector<std::pair<std::string, std::string>>& report_comparison_pairs();
+
+struct CellReport {
+  std::string name, algo, source_task, target_task;
+  double threshold = kReportNaN;  // NaN: none
+  std::optional<MethodReport> source;  // the cell's source runs (on source_task)
+  std::vector<MethodReport> methods;   // target methods, in the grid's order
+  std::vector<Comparison> comparisons;
+};
+
+struct Report {
+  std::string path, grid_name;
+  std::int64_t window = 0;  // the /summary smoothing window
+  std::size_t resamples = 0;
+  double confidence = 0;
+  std::vector<CellReport> cells;  // in the order of the runs
+  std::vector<ReportRun> runs;    // every /runs/<i>, in order
+};
+
+// Reads a results file and computes the report. Throws std::runtime_error
+// naming the file if it is missing, not a results file (qshape_format
+// "qshape-results" version 1) or malformed.
+Report compute_report(const std::string& path, const ReportOptions& options = {});
+
+// Prints the report as text (one block per cell).
+void print_report(std::ostream& out, const Report& report);
+
+// Writes dir/runs.csv, dir/summary.csv and dir/comparisons.csv (creating
+// dir if missing); throws naming the path on failure. Columns:
+// docs/results_layout.md, "Report".
+void write_report_csv(const std::filesystem::path& dir, const Report& report);
+
+}  // namespace qshape

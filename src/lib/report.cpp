@@ -1,0 +1,457 @@
+// compute_report / print_report / write_report_csv: the report of a results
+// file. Definitions: include/qshape/report.hpp; columns: docs/results_layout.md.
+#include "qshape/report.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+
+#include "qshape/hdf5_io.hpp"
+#include "qshape/results_file.hpp"
+
+namespace qshape {
+
+namespace {
+
+namespace fs = std::filesystem;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// A run read from the file, with its curves if complete.
+struct LoadedRun {
+  ReportRun row;
+  bool complete = false;
+  TrainCurves curves;
+};
+
+// A (cell, method) group being computed: the runs and their per-run values.
+struct Group {
+  std::string method, task;
+  std::vector<std::size_t> runs;  // indices into the loaded runs
+  std::vector<double> auc, final_return;  // of the complete runs, in run order
+};
+
+std::string attr_or(const h5::Group& g, const char* name, const std::string& fallback) {
+  return g.has_attr(name) ? g.attr_string(name) : fallback;
+}
+
+// The family prefix of a task name ("acrobot-restricted" -> "acrobot"), or "".
+std::string family_of(const std::string& task) {
+  for (const char* family : {"acrobot", "pendulum"})
+    if (task.rfind(family, 0) == 0) return family;
+  return "";
+}
+
+double threshold_for(const ReportOptions& options, const std::string& cell, const std::string& algo,
+                     const std::string& task) {
+  for (const std::string& key : {cell, algo, family_of(task)}) {
+    const auto it = options.thresholds.find(key);
+    if (!key.empty() && it != options.thresholds.end()) return it->second;
+  }
+  return default_threshold(task);
+}
+
+// Median of the steps to threshold of n runs, "never" (nullopt) counting as
+// later than any step: the median is never unless at least half reach it.
+std::optional<double> censored_median(std::vector<double> steps) {  // never = +inf
+  if (steps.empty()) return std::nullopt;
+  std::sort(steps.begin(), steps.end());
+  const std::size_t n = steps.size();
+  const double a = steps[(n - 1) / 2], b = steps[n / 2];
+  if (!std::isfinite(a) || !std::isfinite(b)) return std::nullopt;
+  return (a + b) / 2;
+}
+
+// Fills the runs' metrics and returns the group's MethodReport. `from_step`
+// is the first environment step of the AUC range (the latest first episode
+// of the runs of this cell and role).
+MethodReport compute_group(const h5::Group& summary_cell, Group& g, std::vector<LoadedRun>& runs, double from_step,
+                           std::int64_t window, double threshold, const ReportOptions& o, const std::string& file) {
+  MethodReport m;
+  m.method = g.method;
+  m.task = g.task;
+  m.runs = g.runs.size();
+  std::vector<double> axis;
+  for (std::size_t i : g.runs) {
+    if (!runs[i].complete) continue;
+    if (axis.empty()) {
+      if (!summary_cell.exists(g.method + "/steps/x"))
+        throw std::runtime_error(file + ": no /summary/" + runs[i].row.cell + "/" + g.method +
+                                 "/steps/x (the report needs the summary's steps axis)");
+      axis = summary_cell.read_1d<double>(g.method + "/steps/x");
+    }
+  }
+  // The AUC's range: the axis points at or after from_step.
+  std::vector<std::int64_t> grid;
+  std::vector<double> xs;
+  for (double x : axis)
+    if (x >= from_step) {
+      grid.push_back(static_cast<std::int64_t>(x));
+      xs.push_back(x);
+    }
+  if (!xs.empty()) {
+    m.auc_from_step = xs.front();
+    m.auc_to_step = xs.back();
+  }
+  std::vector<double> steps;
+  for (std::size_t i : g.runs) {
+    LoadedRun& run = runs[i];
+    if (!run.complete) continue;
+    ++m.complete;
+    const TrainCurves& c = run.curves;
+    if (!c.evals.empty() && !c.evals.back().returns.empty()) run.row.final_return = c.evals.back().mean();
+    std::vector<double> returns, ends;
+    std::vector<std::int64_t> end_steps;
+    for (const auto& e : c.episodes) {
+      returns.push_back(e.episode_return);
+      end_steps.push_back(e.end_step);
+      ends.push_back(static_cast<double>(e.end_step));
+    }
+    const std::vector<double> smoothed = stats::moving_average(returns, static_cast<std::size_t>(window));
+    if (!smoothed.empty() && !xs.empty()) {
+      const std::vector<double> on_steps = stats::resample_on_steps(end_steps, smoothed, grid);
+      if (std::all_of(on_steps.begin(), on_steps.end(), [](double v) { return std::isfinite(v); }))
+        run.row.auc = stats::normalised_auc(xs, on_steps);
+    }
+    if (!smoothed.empty() && !std::isnan(threshold)) run.row.steps_to_threshold = stats::first_reach(ends, smoothed, threshold);
+    steps.push_back(run.row.steps_to_threshold.value_or(kInf));
+    if (run.row.steps_to_threshold) ++m.reached;
+    g.auc.push_back(run.row.auc);
+    g.final_return.push_back(run.row.final_return);
+  }
+  if (!std::isnan(threshold)) m.median_steps = censored_median(steps);
+  m.final_return = estimate(g.final_return, o.seed, o.resamples, o.confidence);
+  m.auc = estimate(g.auc, o.seed, o.resamples, o.confidence);
+  return m;
+}
+
+std::vector<double> finite(const std::vector<double>& v) {
+  std::vector<double> out;
+  for (double x : v)
+    if (std::isfinite(x)) out.push_back(x);
+  return out;
+}
+
+Comparison compare(const std::string& metric, const Group& a, const Group& b, const ReportOptions& o) {
+  const std::vector<double> x = finite(metric == "auc" ? a.auc : a.final_return);
+  const std::vector<double> y = finite(metric == "auc" ? b.auc : b.final_return);
+  Comparison c;
+  c.metric = metric;
+  c.method = a.method;
+  c.baseline = b.method;
+  c.n_method = x.size();
+  c.n_baseline = y.size();
+  if (x.empty() || y.empty()) return c;
+  c.mean_method = stats::mean(x);
+  c.mean_baseline = stats::mean(y);
+  c.difference = c.mean_method - c.mean_baseline;
+  c.ci = stats::bootstrap_mean_difference_ci(x, y, o.seed, o.resamples, o.confidence);
+  c.probability_of_improvement = stats::probability_of_improvement(x, y);
+  return c;
+}
+
+// ---- text -------------------------------------------------------------------
+
+std::string num(double v, const char* format = "%.1f") {
+  if (std::isnan(v)) return "n/a";
+  char text[64];
+  std::snprintf(text, sizeof text, format, v);
+  return text;
+}
+
+std::string with_ci(const Estimate& e, const char* format = "%.1f") {
+  if (e.n == 0) return "n/a";
+  return num(e.mean, format) + " [" + num(e.ci.low, format) + ", " + num(e.ci.high, format) + "]";
+}
+
+std::string steps_text(const std::optional<double>& s) { return s ? num(*s, "%.0f") : "never"; }
+
+// ---- CSV --------------------------------------------------------------------
+
+std::string csv_field(const std::string& text) {
+  if (text.find_first_of(",\"\n\r") == std::string::npos) return text;
+  std::string quoted = "\"";
+  for (char ch : text) quoted += ch == '"' ? std::string("\"\"") : std::string(1, ch);
+  return quoted + "\"";
+}
+
+// Shortest text that reads back as the same double; empty for NaN.
+std::string csv_number(double v) {
+  if (std::isnan(v)) return "";
+  char text[64];
+  const auto end = std::to_chars(text, text + sizeof text, v).ptr;
+  return std::string(text, end);
+}
+
+std::string csv_optional(const std::optional<double>& v) { return v ? csv_number(*v) : ""; }
+
+class CsvFile {
+ public:
+  explicit CsvFile(fs::path path) : path_(std::move(path)), out_(path_) {
+    if (!out_) throw std::runtime_error("cannot write " + path_.string() + ": " + std::strerror(errno));
+  }
+  void row(const std::vector<std::string>& fields) {
+    for (std::size_t i = 0; i < fields.size(); ++i) out_ << (i ? "," : "") << csv_field(fields[i]);
+    out_ << "\n";
+  }
+  void close() {
+    out_.close();
+    if (!out_) throw std::runtime_error("cannot write " + path_.string() + ": write failed");
+  }
+
+ private:
+  fs::path path_;
+  std::ofstream out_;
+};
+
+void summary_row(CsvFile& csv, const CellReport& cell, const MethodReport& m) {
+  csv.row({cell.name, m.method, m.task, std::to_string(m.runs), std::to_string(m.complete),
+           std::to_string(m.final_return.n), csv_number(m.final_return.mean), csv_number(m.final_return.ci.low),
+           csv_number(m.final_return.ci.high), csv_number(m.final_return.std), std::to_string(m.auc.n),
+           csv_number(m.auc.mean), csv_number(m.auc.ci.low), csv_number(m.auc.ci.high), csv_number(m.auc.std),
+           csv_number(m.auc_from_step), csv_number(m.auc_to_step), csv_number(cell.threshold),
+           std::to_string(m.reached), csv_optional(m.median_steps)});
+}
+
+}  // namespace
+
+double default_threshold(const std::string& task) {
+  const std::string family = family_of(task);
+  if (family == "acrobot") return -100;
+  if (family == "pendulum") return -200;
+  return kReportNaN;
+}
+
+Estimate estimate(const std::vector<double>& values, std::uint64_t seed, std::size_t resamples, double confidence) {
+  const std::vector<double> x = finite(values);
+  Estimate e;
+  e.n = x.size();
+  if (x.empty()) return e;
+  e.mean = stats::mean(x);
+  e.std = stats::sample_std(x);
+  e.ci = stats::bootstrap_mean_ci(x, seed, resamples, confidence);
+  return e;
+}
+
+const std::vector<std::pair<std::string, std::string>>& report_comparison_pairs() {
+  static const std::vector<std::pair<std::string, std::string>> pairs{
+      {"shaping", "scratch"}, {"shaping", "direct"}, {"direct+shaping", "scratch"}};
+  return pairs;
+}
+
+Report compute_report(const std::string& path, const ReportOptions& options) {
+  Report report;
+  report.path = path;
+  report.resamples = options.resamples;
+  report.confidence = options.confidence;
+  const h5::File file = h5::File::open(path);  // names the path if missing or not HDF5
+  const h5::Group root = file.root();
+  try {
+    h5::check_format(root, kResultsFormat, kResultsFormatVersion, kResultsFormatVersion);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": not a qshape results file (" + e.what() + ")");
+  }
+  try {
+    report.grid_name = attr_or(root, "grid_name", "");
+    if (!root.is_group("runs")) throw std::runtime_error("no /runs group");
+    if (!root.is_group("summary")) throw std::runtime_error("no /summary group");
+    const h5::Group summary = root.open_group("summary");
+    report.window = summary.has_attr("window") ? summary.attr_int("window")
+                                               : static_cast<std::int64_t>(stats::kPaperWindow);
+
+    // Every run, in index order.
+    const h5::Group runs_group = root.open_group("runs");
+    const std::size_t count = runs_group.children().size();
+    std::vector<LoadedRun> runs(count);
+    for (std::size_t i = 0; i < count; ++i) {
+      const std::string name = std::to_string(i);
+      if (!runs_group.is_group(name)) throw std::runtime_error("/runs has " + std::to_string(count) +
+                                                               " members but no group /runs/" + name);
+      const h5::Group g = runs_group.open_group(name);
+      ReportRun& r = runs[i].row;
+      r.index = i;
+      r.cell = g.attr_string("cell");
+      r.method = g.attr_string("method");
+      r.role = attr_or(g, "role", r.method == "source" ? "source" : "target");
+      r.run_id = attr_or(g, "run_id", r.cell + "/" + r.method + "/run" + name);
+      r.task = attr_or(g, "task", "");
+      r.status = attr_or(g, "status", "complete");
+      r.seed = g.has_attr("seed") ? g.attr_int("seed") : 0;
+      runs[i].complete = r.status == "complete";
+      if (runs[i].complete) runs[i].curves = read_run_curves(g);
+    }
+
+    // Cells and their groups, in order of first appearance.
+    struct CellWork {
+      CellReport report;
+      std::optional<Group> source;
+      std::vector<Group> targets;
+    };
+    std::vector<CellWork> cells;
+    for (const LoadedRun& run : runs) {
+      const ReportRun& r = run.row;
+      auto it = std::find_if(cells.begin(), cells.end(), [&](const CellWork& c) { return c.report.name == r.cell; });
+      if (it == cells.end()) {
+        cells.push_back({});
+        it = cells.end() - 1;
+        it->report.name = r.cell;
+      }
+      const h5::Group g = runs_group.open_group(std::to_string(r.index));
+      if (it->report.algo.empty()) it->report.algo = attr_or(g, "algo", "");
+      if (r.role == "source") {
+        if (it->report.source_task.empty()) it->report.source_task = r.task;
+        if (!it->source) it->source = Group{"source", r.task, {}, {}, {}};
+        it->source->runs.push_back(r.index);
+      } else {
+        if (it->report.target_task.empty()) it->report.target_task = r.task;
+        if (it->report.source_task.empty()) it->report.source_task = attr_or(g, "source_task", "");
+        auto m = std::find_if(it->targets.begin(), it->targets.end(), [&](const Group& t) { return t.method == r.method; });
+        if (m == it->targets.end()) {
+          it->targets.push_back(Group{r.method, r.task, {}, {}, {}});
+          m = it->targets.end() - 1;
+        }
+        m->runs.push_back(r.index);
+      }
+    }
+
+    // The first step of the AUC range of a set of groups: the latest first
+    // episode end of their complete runs.
+    const auto first_common_step = [&](const std::vector<const Group*>& groups) {
+      double step = 0;
+      for (const Group* g : groups)
+        for (std::size_t i : g->runs)
+          if (runs[i].complete && !runs[i].curves.episodes.empty())
+            step = std::max(step, static_cast<double>(runs[i].curves.episodes.front().end_step));
+      return step;
+    };
+
+    for (CellWork& c : cells) {
+      CellReport& cell = c.report;
+      const std::string task = cell.target_task.empty() ? cell.source_task : cell.target_task;
+      cell.threshold = threshold_for(options, cell.name, cell.algo, task);
+      if (!summary.is_group(cell.name)) throw std::runtime_error("no /summary/" + cell.name + " group");
+      const h5::Group summary_cell = summary.open_group(cell.name);
+      if (c.source) {
+        const double from = first_common_step({&*c.source});
+        cell.source = compute_group(summary_cell, *c.source, runs, from, report.window, cell.threshold, options, path);
+      }
+      std::vector<const Group*> targets;
+      for (const Group& g : c.targets) targets.push_back(&g);
+      const double from = first_common_step(targets);
+      for (Group& g : c.targets)
+        cell.methods.push_back(compute_group(summary_cell, g, runs, from, report.window, cell.threshold, options, path));
+      for (const auto& [method, baseline] : report_comparison_pairs()) {
+        const auto find = [&](const std::string& name) {
+          return std::find_if(c.targets.begin(), c.targets.end(), [&](const Group& g) { return g.method == name; });
+        };
+        const auto a = find(method), b = find(baseline);
+        if (a == c.targets.end() || b == c.targets.end()) continue;
+        for (const char* metric : {"auc", "final_return"}) {
+          Comparison cmp = compare(metric, *a, *b, options);
+          if (cmp.n_method > 0 && cmp.n_baseline > 0) cell.comparisons.push_back(std::move(cmp));
+        }
+      }
+      report.cells.push_back(std::move(cell));
+    }
+    for (LoadedRun& run : runs) report.runs.push_back(std::move(run.row));
+  } catch (const std::exception& e) {
+    const std::string message = e.what();
+    if (message.find(path) != std::string::npos) throw std::runtime_error(message);
+    throw std::runtime_error(path + ": " + message);
+  }
+  return report;
+}
+
+void print_report(std::ostream& out, const Report& report) {
+  std::size_t complete = 0;
+  for (const ReportRun& r : report.runs) complete += r.status == "complete";
+  const std::string level = num(100 * report.confidence, "%.0f") + "%";
+  out << report.path << ": grid '" << report.grid_name << "', " << report.cells.size() << " cells, "
+      << report.runs.size() << " runs (" << complete << " complete; only complete runs count)\n"
+      << "  final  = mean return of a run's last greedy evaluation\n"
+      << "  AUC    = mean of a run's W=" << report.window
+      << " smoothed training return over environment steps (normalised AUC)\n"
+      << "  reach  = runs whose smoothed training return reaches the threshold; median step (never = later than "
+         "any)\n"
+      << "  [a, b] = " << level << " bootstrap CI of the mean (" << report.resamples
+      << " resamples); std = sample std over runs\n";
+  char line[512];
+  for (const CellReport& cell : report.cells) {
+    out << "\n" << cell.name << "  (" << (cell.algo.empty() ? "?" : cell.algo) << ": " << cell.source_task << " -> "
+        << cell.target_task << ", threshold " << num(cell.threshold, "%g");
+    if (!cell.methods.empty())
+      out << ", AUC over steps " << num(cell.methods.front().auc_from_step, "%.0f") << ".."
+          << num(cell.methods.front().auc_to_step, "%.0f");
+    out << ")\n";
+    if (cell.source) {
+      const MethodReport& s = *cell.source;
+      out << "  source on " << s.task << ": final " << with_ci(s.final_return) << ", std "
+          << num(s.final_return.std) << ", n " << s.final_return.n << "/" << s.runs << "\n";
+    }
+    if (!cell.methods.empty()) {
+      std::snprintf(line, sizeof line, "  %-16s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", "method", "n",
+                    ("final [" + level + " CI]").c_str(), "std", ("AUC [" + level + " CI]").c_str(), "std", "reach",
+                    "median step");
+      out << line;
+    }
+    for (const MethodReport& m : cell.methods) {
+      const std::string n = std::to_string(m.complete) + "/" + std::to_string(m.runs);
+      const std::string reach = std::isnan(cell.threshold) ? "n/a" : std::to_string(m.reached) + "/" + std::to_string(m.complete);
+      std::snprintf(line, sizeof line, "  %-16s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", m.method.c_str(), n.c_str(),
+                    with_ci(m.final_return).c_str(), num(m.final_return.std).c_str(), with_ci(m.auc).c_str(),
+                    num(m.auc.std).c_str(), reach.c_str(),
+                    std::isnan(cell.threshold) || m.complete == 0 ? "n/a" : steps_text(m.median_steps).c_str());
+      out << line;
+    }
+    for (const Comparison& c : cell.comparisons) {
+      const std::string name = c.method + " vs " + c.baseline;
+      std::snprintf(line, sizeof line, "  %-26s %-6s difference %s [%s, %s], P(improvement) %.2f  (n %zu vs %zu)\n",
+                    name.c_str(), c.metric == "auc" ? "AUC" : "final", num(c.difference, "%+.1f").c_str(),
+                    num(c.ci.low, "%+.1f").c_str(), num(c.ci.high, "%+.1f").c_str(), c.probability_of_improvement,
+                    c.n_method, c.n_baseline);
+      out << line;
+    }
+  }
+}
+
+void write_report_csv(const fs::path& dir, const Report& report) {
+  std::error_code error;
+  if (fs::exists(dir, error) && !fs::is_directory(dir, error))
+    throw std::runtime_error("CSV directory " + dir.string() + " exists and is not a directory");
+  fs::create_directories(dir, error);
+  if (error) throw std::runtime_error("cannot create directory " + dir.string() + ": " + error.message());
+
+  CsvFile runs(dir / "runs.csv");
+  runs.row({"run_id", "cell", "method", "seed", "status", "final_return", "auc", "steps_to_threshold"});
+  for (const ReportRun& r : report.runs)
+    runs.row({r.run_id, r.cell, r.method, std::to_string(r.seed), r.status, csv_number(r.final_return),
+              csv_number(r.auc), csv_optional(r.steps_to_threshold)});
+  runs.close();
+
+  CsvFile summary(dir / "summary.csv");
+  summary.row({"cell", "method", "task", "runs", "complete", "final_n", "final_mean", "final_ci_low", "final_ci_high",
+               "final_std", "auc_n", "auc_mean", "auc_ci_low", "auc_ci_high", "auc_std", "auc_from_step",
+               "auc_to_step", "threshold", "reached", "median_steps_to_threshold"});
+  for (const CellReport& cell : report.cells) {
+    if (cell.source) summary_row(summary, cell, *cell.source);
+    for (const MethodReport& m : cell.methods) summary_row(summary, cell, m);
+  }
+  summary.close();
+
+  CsvFile comparisons(dir / "comparisons.csv");
+  comparisons.row({"cell", "metric", "method", "baseline", "n_method", "n_baseline", "mean_method", "mean_baseline",
+                   "difference", "ci_low", "ci_high", "probability_of_improvement"});
+  for (const CellReport& cell : report.cells)
+    for (const Comparison& c : cell.comparisons)
+      comparisons.row({cell.name, c.metric, c.method, c.baseline, std::to_string(c.n_method),
+                       std::to_string(c.n_baseline), csv_number(c.mean_method), csv_number(c.mean_baseline),
+                       csv_number(c.difference), csv_number(c.ci.low), csv_number(c.ci.high),
+                       csv_number(c.probability_of_improvement)});
+  comparisons.close();
+}
+
+}  // namespace qshape

@@ -1,0 +1,420 @@
+// The grid runner (include/qshape/experiment.hpp) and the `qshape experiment`
+// command: a tiny grid (DQN zoo with a [16, 16] net on Acrobot, TD3 rltools
+// on Pendulum, 2 seeds, all four methods) run in-process with one job and by
+// the CLI with two must give the same results file (wall times aside); the
+// file opens with h5py in the documented layout; the target runs of a seed
+// start from the same networks; a bad grid fails before anything runs; and
+// `qshape report` reads the file.
+#include "qshape/experiment.hpp"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "qshape/hdf5_io.hpp"
+#include "qshape/results_file.hpp"
+#include "test_support.hpp"
+
+namespace qshape {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::python_with_h5py;
+using testing::run_command;
+using testing::shell_quote;
+
+// About 1 s of training on one core: 20 runs.
+const char* kGrid = R"([grid]
+name = "tiny"
+seeds = 2
+
+[evaluation]
+eval_freq = 1000
+eval_episodes = 2
+
+[z]
+episodes = 2
+
+[[cell]]
+algo = "dqn"
+source_task = "acrobot"
+target_task = "acrobot-restricted"
+preset = "zoo"
+source_steps = 3000
+target_steps = 2000
+[cell.overrides]
+net_arch = [16, 16]
+
+[[cell]]
+algo = "td3"
+source_task = "pendulum"
+target_task = "pendulum-restricted"
+preset = "rltools"
+source_steps = 1000
+target_steps = 600
+)";
+
+std::string cli(const fs::path& dir, const std::string& args) {
+  return "cd " + shell_quote(dir.string()) + " && " + shell_quote(QSHAPE_CLI_PATH) + " " + args;
+}
+
+// A directory for the suite; run_grid() runs the grid once per process:
+// in-process with 1 job (jobs1.h5) and through the CLI with 2 jobs (jobs2.h5).
+class ExperimentTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new fs::path(fs::temp_directory_path() / ("qshape_test_experiment_" + std::to_string(::getpid())));
+    fs::remove_all(*dir_);
+    fs::create_directories(*dir_);
+    std::ofstream(*dir_ / "tiny.toml") << kGrid;
+  }
+  // Runs the grid (once per process: ctest runs each test in its own).
+  static void run_grid() {
+    if (grid_ != nullptr) return;
+    grid_ = new GridConfig(load_grid_config(*dir_ / "tiny.toml"));
+    progress_ = new std::vector<ExperimentProgress>;
+    outcomes_ = new std::vector<RunOutcome>(run_experiment(*grid_, 1, [](const ExperimentProgress& p) {
+      progress_->push_back(p);
+    }));
+    write_experiment_results((*dir_ / "jobs1.h5").string(), *grid_, *outcomes_);
+    cli_ = new testing::CommandResult(run_command(cli(*dir_, "experiment tiny.toml --out jobs2.h5 --jobs 2 --quiet")));
+  }
+  // The checks of the one test that needs the grid's results.
+  void check_every_run_completes();
+  void check_target_methods_differ();
+  void check_two_jobs_give_the_outcomes_of_one();
+  void check_two_jobs_write_the_same_file();
+  void check_documented_layout();
+  void check_report();
+  static void TearDownTestSuite() {
+    std::error_code ignored;
+    fs::remove_all(*dir_, ignored);
+    delete dir_;
+    delete grid_;
+    delete progress_;
+    delete outcomes_;
+    delete cli_;
+    dir_ = nullptr;
+    grid_ = nullptr;
+    progress_ = nullptr;
+    outcomes_ = nullptr;
+    cli_ = nullptr;
+  }
+
+  // Index of the run (cell, method, seed) in the grid's run list.
+  static std::size_t run_index(std::size_t cell, const std::string& method, std::uint64_t seed) {
+    for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
+      const RunSpec& r = grid_->runs[i];
+      if (r.cell == cell && r.method == method && r.seed == seed) return i;
+    }
+    ADD_FAILURE() << "no run " << cell << " " << method << " " << seed;
+    return 0;
+  }
+
+  static fs::path* dir_;
+  static GridConfig* grid_;
+  static std::vector<ExperimentProgress>* progress_;
+  static std::vector<RunOutcome>* outcomes_;
+  static testing::CommandResult* cli_;
+};
+
+fs::path* ExperimentTest::dir_ = nullptr;
+GridConfig* ExperimentTest::grid_ = nullptr;
+std::vector<ExperimentProgress>* ExperimentTest::progress_ = nullptr;
+std::vector<RunOutcome>* ExperimentTest::outcomes_ = nullptr;
+testing::CommandResult* ExperimentTest::cli_ = nullptr;
+
+void ExperimentTest::check_every_run_completes() {
+  ASSERT_EQ(grid_->runs.size(), 20u);  // 2 cells x 2 seeds x (1 source + 4 methods)
+  ASSERT_EQ(outcomes_->size(), grid_->runs.size());
+  for (std::size_t i = 0; i < outcomes_->size(); ++i) {
+    const RunOutcome& o = (*outcomes_)[i];
+    EXPECT_EQ(o.status, RunOutcome::Status::Complete) << grid_->runs[i].id << ": " << o.message;
+    EXPECT_FALSE(o.curves.episodes.empty()) << grid_->runs[i].id;
+    EXPECT_FALSE(o.curves.evals.empty()) << grid_->runs[i].id;
+    EXPECT_EQ(o.model_hash.rfind("fnv1a64:", 0), 0u) << o.model_hash;
+    EXPECT_EQ(o.z.has_value(), grid_->runs[i].role == RunRole::Source) << grid_->runs[i].id;
+  }
+  ASSERT_EQ(progress_->size(), grid_->runs.size());
+  for (std::size_t k = 0; k < progress_->size(); ++k) {
+    EXPECT_EQ((*progress_)[k].done, k + 1);
+    EXPECT_EQ((*progress_)[k].total, grid_->runs.size());
+    EXPECT_EQ((*progress_)[k].failed, 0u);
+  }
+  EXPECT_EQ(cli_->exit_code, 0) << cli_->output;
+  EXPECT_NE(cli_->output.find("20 runs, 20 complete, 0 failed or skipped"), std::string::npos) << cli_->output;
+}
+
+void ExperimentTest::check_target_methods_differ() {
+  for (std::size_t cell = 0; cell < grid_->cells.size(); ++cell)
+    for (std::uint64_t seed : grid_->seeds) {
+      const auto hash = [&](const std::string& m) { return (*outcomes_)[run_index(cell, m, seed)].model_hash; };
+      EXPECT_NE(hash("scratch"), hash("shaping")) << grid_->cells[cell].name << " seed " << seed;
+      EXPECT_NE(hash("scratch"), hash("direct")) << grid_->cells[cell].name << " seed " << seed;
+      EXPECT_NE(hash("direct"), hash("direct+shaping")) << grid_->cells[cell].name << " seed " << seed;
+    }
+}
+
+// With no gradient step at all, a target run ends with its initial networks:
+// scratch and shaping of one seed share them (fresh, from the seed), direct
+// and direct+shaping share the source's; seeds and sources differ.
+TEST_F(ExperimentTest, TargetsOfASeedShareTheirInitialNetworks) {
+  std::string text = kGrid;
+  text += "[cell.target_overrides]\ngradient_steps = 0\n";  // the TD3 cell
+  const auto dqn = text.find("net_arch = [16, 16]\n") + std::string("net_arch = [16, 16]\n").size();
+  text.insert(dqn, "[cell.target_overrides]\ngradient_steps = 0\n");
+  const GridConfig grid = parse_grid_config(text, "frozen.toml");
+  const std::vector<RunOutcome> out = run_experiment(grid, 2);
+  std::map<std::tuple<std::size_t, std::string, std::uint64_t>, std::string> hash;
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    ASSERT_EQ(out[i].status, RunOutcome::Status::Complete) << grid.runs[i].id << ": " << out[i].message;
+    hash[{grid.runs[i].cell, grid.runs[i].method, grid.runs[i].seed}] = out[i].model_hash;
+    if (grid.runs[i].role == RunRole::Target) {
+      EXPECT_EQ(out[i].curves.updates, 0) << grid.runs[i].id;
+    }
+  }
+  for (std::size_t cell = 0; cell < grid.cells.size(); ++cell) {
+    const std::string name = grid.cells[cell].name;
+    for (std::uint64_t seed : grid.seeds) {
+      const auto h = [&](const std::string& m) { return hash.at({cell, m, seed}); };
+      EXPECT_EQ(h("scratch"), h("shaping")) << name << " seed " << seed;
+      EXPECT_EQ(h("direct"), h("direct+shaping")) << name << " seed " << seed;
+      EXPECT_NE(h("scratch"), h("direct")) << name << " seed " << seed;
+    }
+    EXPECT_NE(hash.at({cell, "scratch", 0}), hash.at({cell, "scratch", 1})) << name;
+    EXPECT_NE(hash.at({cell, "direct", 0}), hash.at({cell, "direct", 1})) << name;  // one source per seed
+  }
+}
+
+// The CLI's file (2 jobs) read back with qshape's reader equals the
+// in-process outcomes (1 job), run by run.
+void ExperimentTest::check_two_jobs_give_the_outcomes_of_one() {
+  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
+  const h5::File file = h5::File::open(*dir_ / "jobs2.h5");
+  const h5::Group root = file.root();
+  EXPECT_EQ(h5::check_format(root, kResultsFormat, 1, 1), 1);
+  for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
+    const h5::Group run = root.open_group("runs/" + std::to_string(i));
+    const RunOutcome& want = (*outcomes_)[i];
+    const std::string id = grid_->runs[i].id;
+    EXPECT_EQ(run.attr_string("run_id"), id);
+    EXPECT_EQ(run.attr_string("status"), "complete") << id;
+    EXPECT_EQ(run.attr_string("model_hash"), want.model_hash) << id;
+    const TrainCurves got = read_run_curves(run);
+    EXPECT_EQ(got.steps, want.curves.steps) << id;
+    EXPECT_EQ(got.updates, want.curves.updates) << id;
+    ASSERT_EQ(got.episodes.size(), want.curves.episodes.size()) << id;
+    for (std::size_t e = 0; e < got.episodes.size(); ++e) {
+      EXPECT_EQ(got.episodes[e].episode_return, want.curves.episodes[e].episode_return) << id << " episode " << e;
+      EXPECT_EQ(got.episodes[e].length, want.curves.episodes[e].length) << id << " episode " << e;
+      EXPECT_EQ(got.episodes[e].end_step, want.curves.episodes[e].end_step) << id << " episode " << e;
+    }
+    ASSERT_EQ(got.evals.size(), want.curves.evals.size()) << id;
+    for (std::size_t v = 0; v < got.evals.size(); ++v) {
+      EXPECT_EQ(got.evals[v].step, want.curves.evals[v].step) << id;
+      EXPECT_EQ(got.evals[v].returns, want.curves.evals[v].returns) << id;
+    }
+  }
+}
+
+// Every dataset and attribute of the two files, compared with h5py: equal
+// except the wall times (the only non-deterministic values).
+void ExperimentTest::check_two_jobs_write_the_same_file() {
+  const std::string python = python_with_h5py();
+  if (python.empty()) {
+    std::printf("(skipped: no Python with h5py)\n");
+    return;
+  }
+  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
+  const fs::path script = *dir_ / "compare.py";
+  std::ofstream(script) << R"PY(
+import sys
+import h5py, numpy as np
+
+def items(f):
+    out = {}
+    def visit(name, obj):
+        out[name] = obj
+    f.visititems(visit)
+    return out
+
+a, b = (h5py.File(p, "r") for p in sys.argv[1:3])
+ia, ib = items(a), items(b)
+assert sorted(ia) == sorted(ib), set(ia) ^ set(ib)
+datasets = curves = summaries = attrs = 0
+for name in [""] + sorted(ia):
+    oa, ob = (a, b) if name == "" else (ia[name], ib[name])
+    assert sorted(oa.attrs) == sorted(ob.attrs), name
+    for k in oa.attrs:
+        if k == "wall_time":
+            continue
+        va, vb = oa.attrs[k], ob.attrs[k]
+        assert np.array_equal(va, vb), f"{name} attr {k}: {va!r} != {vb!r}"
+        attrs += 1
+    if isinstance(oa, h5py.Dataset):
+        if name.endswith("wall_time"):
+            continue
+        va, vb = oa[()], ob[()]
+        assert va.dtype == vb.dtype and va.shape == vb.shape, name
+        assert np.array_equal(va, vb, equal_nan=va.dtype.kind == "f"), f"{name} differs"
+        datasets += 1
+        curves += "/curves/" in name
+        summaries += name.startswith("summary/")
+assert curves >= 20 * 6 and summaries > 0, (curves, summaries)
+print("OK", datasets, "datasets", curves, "curves", summaries, "summary", attrs, "attributes")
+)PY";
+  const auto r = run_command(python + " " + shell_quote(script.string()) + " " +
+                             shell_quote((*dir_ / "jobs1.h5").string()) + " " +
+                             shell_quote((*dir_ / "jobs2.h5").string()));
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("OK"), std::string::npos) << r.output;
+}
+
+// The documented groups and attributes (docs/results_layout.md), read with h5py.
+void ExperimentTest::check_documented_layout() {
+  const std::string python = python_with_h5py();
+  if (python.empty()) {
+    std::printf("(skipped: no Python with h5py)\n");
+    return;
+  }
+  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
+  const fs::path script = *dir_ / "layout.py";
+  std::ofstream(script) << R"PY(
+import sys, tomllib
+import h5py, numpy as np
+
+f = h5py.File(sys.argv[1], "r")
+assert f.attrs["qshape_format"] == "qshape-results" and f.attrs["qshape_format_version"] == 1
+assert f.attrs["grid_name"] == "tiny"
+grid = tomllib.loads(f.attrs["grid_config"])
+assert grid["grid"]["seeds"] == 2 and len(grid["cell"]) == 2
+runs = f["runs"]
+assert len(runs) == 20
+types = {"run_id": str, "cell": str, "role": str, "algo": str, "method": str, "seed": np.int64, "task": str,
+         "source_task": str, "source_run": np.int64, "status": str, "message": str, "wall_time": np.float64,
+         "total_steps": np.int64, "updates": np.int64, "model_hash": str, "config": str}
+cells = set()
+for i in range(len(runs)):
+    r = runs[str(i)]
+    for k, t in types.items():
+        assert isinstance(r.attrs[k], t), (i, k, type(r.attrs[k]))
+    assert r.attrs["status"] == "complete" and r.attrs["message"] == ""
+    role, method, cell = r.attrs["role"], r.attrs["method"], r.attrs["cell"]
+    cells.add(cell)
+    assert r.attrs["run_id"] == f"{cell}/{method}/seed{r.attrs['seed']}"
+    assert (role == "source") == (method == "source") == (i < 4), i
+    src = runs[str(r.attrs["source_run"])]
+    assert src.attrs["role"] == "source" and src.attrs["cell"] == cell and src.attrs["seed"] == r.attrs["seed"]
+    t = r["curves/train"]
+    e = len(t["episode_return"])
+    assert e > 0
+    for k, dt in [("episode_return", "f8"), ("episode_length", "i8"), ("end_step", "i8"), ("wall_time", "f8")]:
+        assert t[k].dtype == np.dtype(dt) and t[k].shape == (e,), (i, k)
+    assert t["end_step"][-1] <= r.attrs["total_steps"]
+    v = r["curves/eval"]
+    n = len(v["step"])
+    assert n > 0 and v["returns"].shape == (n, 2) and v["step"][-1] == r.attrs["total_steps"]
+    assert np.allclose(v["mean_return"][()], v["returns"][()].mean(axis=1))
+    if role == "source":
+        s = f[f"sources/{cell}/seed{r.attrs['seed']}"]
+        assert s.attrs["run"] == i and s.attrs["model_hash"] == r.attrs["model_hash"]
+        assert len(s["model"]) >= 1 and s["z/embeddings"].shape[0] == len(s["z/values"]) > 0
+assert len(cells) == 2
+for cell in cells:
+    g = f["summary"][cell]
+    for k in ["algo", "source_task", "target_task", "preset", "source_steps", "target_steps"]:
+        assert k in g.attrs, (cell, k)
+    assert sorted(g) == sorted(["source", "scratch", "direct", "shaping", "direct+shaping"]), list(g)
+    for m in g.values():
+        assert m.attrs["runs"] == 2
+        for axis in ["episodes", "steps", "eval"]:
+            a = m[axis]
+            p = len(a["x"])
+            assert p > 0
+            for k in ["x", "mean", "std", "ci_low", "ci_high", "iqm", "n_runs"]:
+                assert a[k].shape == (p,), (cell, axis, k)
+assert f["summary"].attrs["window"] == 7
+print("OK layout")
+)PY";
+  const auto r = run_command(python + " " + shell_quote(script.string()) + " " +
+                             shell_quote((*dir_ / "jobs2.h5").string()));
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("OK layout"), std::string::npos) << r.output;
+}
+
+TEST_F(ExperimentTest, ABadGridFailsBeforeRunningAndWritesNothing) {
+  const fs::path dir = *dir_ / "bad";
+  fs::create_directories(dir);
+  std::string text = kGrid;
+  const auto cell = text.find("preset = \"zoo\"");  // line 16 of the grid
+  text.insert(cell, "budget = 5\n");                 // becomes line 16
+  std::ofstream(dir / "bad.toml") << text;
+  const auto r = run_command(cli(dir, "experiment bad.toml --out results.h5 --jobs 2"));
+  EXPECT_NE(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("bad.toml:16:"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("unknown key 'budget'"), std::string::npos) << r.output;
+  std::vector<std::string> left;
+  for (const auto& e : fs::directory_iterator(dir)) left.push_back(e.path().filename().string());
+  EXPECT_EQ(left, std::vector<std::string>{"bad.toml"});  // no results.h5, no temporary
+  // A missing output directory is refused before the runs too.
+  const auto missing = run_command(cli(*dir_, "experiment tiny.toml --out nowhere/results.h5"));
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("--out 'nowhere/results.h5'"), std::string::npos) << missing.output;
+}
+
+void ExperimentTest::check_report() {
+  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
+  const auto r = run_command(cli(*dir_, "report jobs2.h5 --csv report"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const CellSpec& cell : grid_->cells) {
+    EXPECT_NE(r.output.find("\n" + cell.name + "  ("), std::string::npos) << cell.name << "\n" << r.output;
+    EXPECT_NE(r.output.find("source on " + cell.source_task), std::string::npos) << r.output;
+  }
+  for (const char* line : {"shaping vs scratch", "shaping vs direct", "direct+shaping vs scratch",
+                                  "\n  scratch ", "\n  direct ", "\n  shaping ", "\n  direct+shaping "})
+    EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
+  std::ifstream runs(*dir_ / "report" / "runs.csv");
+  std::size_t lines = 0;
+  for (std::string line; std::getline(runs, line);) ++lines;
+  EXPECT_EQ(lines, 1 + grid_->runs.size());
+}
+
+// One test for everything that needs the grid's results, so that the grid
+// runs once (ctest runs every test in a process of its own).
+TEST_F(ExperimentTest, TinyGridEndToEnd) {
+  run_grid();
+  {
+    SCOPED_TRACE("every run completes");
+    check_every_run_completes();
+  }
+  {
+    SCOPED_TRACE("target methods differ after training");
+    check_target_methods_differ();
+  }
+  {
+    SCOPED_TRACE("2 jobs give the outcomes of 1");
+    check_two_jobs_give_the_outcomes_of_one();
+  }
+  {
+    SCOPED_TRACE("2 jobs write the same file as 1 (h5py)");
+    check_two_jobs_write_the_same_file();
+  }
+  {
+    SCOPED_TRACE("documented layout (h5py)");
+    check_documented_layout();
+  }
+  {
+    SCOPED_TRACE("qshape report");
+    check_report();
+  }
+}
+
+}  // namespace
+}  // namespace qshape

@@ -1,0 +1,501 @@
+// The report of a results file (include/qshape/report.hpp) and `qshape
+// report`: numbers on constructed runs against hand computation, CSV files,
+// comparisons where shaping is clearly better, bad input.
+#include "qshape/report.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "qshape/hdf5_io.hpp"
+#include "qshape/results_file.hpp"
+#include "test_support.hpp"
+
+namespace qshape {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::expect_error;
+using testing::run_command;
+using testing::shell_quote;
+
+const std::string kDqn = "dqn:acrobot->acrobot-restricted";
+const std::string kTd3 = "td3:pendulum->pendulum-restricted";
+
+// A run of 10 episodes of 100 steps (end steps 100, 200, ..., 1000, budget
+// 1000) with returns a + b i (i = 0..9), and two evaluations (steps 500 and
+// 1000), the last one with returns {f - 1, f + 1} (mean f).
+//
+// Hand computation, W = 7 (h = 3) centred moving average of a + b i with the
+// window shrinking at the ends: s_i = a + c_i b with
+//   c = [1.5, 2, 2.5, 3, 4, 5, 6, 6.5, 7, 7.5]
+// (s_0 = mean of i = 0..3, s_1 = mean of 0..4, s_2 = mean of 0..5, s_3..s_6
+// full windows, s_7 = mean of 4..9, s_8 = 5..9, s_9 = 6..9).
+// On the steps axis x = 100, 200, ..., 1000 (step_interval 100) the run's
+// value at x = 100 (k + 1) is s_k (episode k ended at x). Every run's first
+// episode ends at 100, so the AUC range is [100, 1000] and
+//   AUC = trapezoid / 900 = 100 (s_0 / 2 + s_1 + ... + s_8 + s_9 / 2) / 900
+//       = (9 a + 40.5 b) / 9 = a + 4.5 b.
+TrainCurves linear_run(double a, double b, double f, int episodes = 10, std::int64_t length = 100) {
+  TrainCurves c;
+  for (int i = 0; i < episodes; ++i)
+    c.episodes.push_back({a + b * i, length, length * (i + 1), 0.01 * i});
+  c.steps = length * episodes;
+  c.evals.push_back({c.steps / 2, {f - 100, f - 100}});
+  c.evals.push_back({c.steps, {f - 1, f + 1}});
+  c.updates = c.steps;
+  c.wall_time = 1;
+  return c;
+}
+
+struct ConstructedRun {
+  std::string cell, method, task, source_task, algo;
+  std::int64_t seed;
+  std::string status;
+  TrainCurves curves;
+};
+
+// The constructed grid, in the runner's order (sources, then targets seed by
+// seed, method by method). Per run: AUC = a + 4.5 b, final return f.
+//   dqn cell, target acrobot-restricted:
+//     source   seed k = 0, 1: constant -90 + 10 k (b = 0), f = -85 + 10 k
+//     scratch  seed k = 0..2: a = -400 + 10 k, b = 20 -> AUC -310, -300, -290; f = AUC + 50
+//     direct   seed k = 0..2: a = -350 + 10 k, b = 20 -> AUC -260, -250, -240; f = AUC + 50
+//     shaping  seed k = 0..2: a = -300 + 10 k, b = 40 -> AUC -120, -110, -100; f = AUC + 50
+//     direct+shaping seed 0: constant -100 (AUC -100, f -50); seed 1: constant -300 (AUC -300,
+//                    f -250); seed 2: failed (no curves)
+//   td3 cell, target pendulum-restricted: one scratch run, 5 episodes of 200 steps, constant -150.
+std::vector<ConstructedRun> constructed_runs() {
+  std::vector<ConstructedRun> runs;
+  const auto add = [&](const std::string& cell, const std::string& method, std::int64_t seed, TrainCurves c,
+                       const std::string& status = "complete") {
+    const bool dqn = cell == kDqn;
+    const std::string source_task = dqn ? "acrobot" : "pendulum";
+    const std::string task = method == "source" ? source_task : dqn ? "acrobot-restricted" : "pendulum-restricted";
+    runs.push_back({cell, method, task, source_task, dqn ? "dqn" : "td3", seed, status, std::move(c)});
+  };
+  for (int k = 0; k < 2; ++k) add(kDqn, "source", k, linear_run(-90 + 10 * k, 0, -85 + 10 * k));
+  add(kTd3, "source", 0, linear_run(-500, 0, -450, 5, 200));
+  for (int k = 0; k < 3; ++k) {
+    add(kDqn, "scratch", k, linear_run(-400 + 10 * k, 20, -310 + 10 * k + 50));
+    add(kDqn, "direct", k, linear_run(-350 + 10 * k, 20, -260 + 10 * k + 50));
+    add(kDqn, "shaping", k, linear_run(-300 + 10 * k, 40, -120 + 10 * k + 50));
+    if (k < 2) add(kDqn, "direct+shaping", k, k == 0 ? linear_run(-100, 0, -50) : linear_run(-300, 0, -250));
+    else add(kDqn, "direct+shaping", k, TrainCurves{}, "failed");
+  }
+  add(kTd3, "scratch", 0, linear_run(-150, 0, -140, 5, 200));
+  return runs;
+}
+
+// Writes the runs as write_experiment_results does (attributes of
+// docs/results_layout.md, curves by write_run_curves, /summary of the
+// complete runs by write_summary with a steps axis every 100 steps).
+void write_results(const fs::path& path, const std::vector<ConstructedRun>& runs) {
+  h5::AtomicFileWriter writer(path);
+  const h5::Group root = writer.root();
+  write_results_header(root, "constructed", "[grid]\nseeds = 3\n");
+  std::map<std::pair<std::string, std::string>, MethodCurves> groups;
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    const ConstructedRun& r = runs[i];
+    const h5::Group g = root.create_group("runs/" + std::to_string(i));
+    g.set_attr_string("run_id", r.cell + "/" + r.method + "/seed" + std::to_string(r.seed));
+    g.set_attr_string("cell", r.cell);
+    g.set_attr_string("role", r.method == "source" ? "source" : "target");
+    g.set_attr_string("algo", r.algo);
+    g.set_attr_string("method", r.method);
+    g.set_attr_int("seed", r.seed);
+    g.set_attr_string("task", r.task);
+    g.set_attr_string("source_task", r.source_task);
+    g.set_attr_int("source_run", 0);
+    g.set_attr_string("status", r.status);
+    g.set_attr_string("message", r.status == "complete" ? "" : "it broke");
+    g.set_attr_string("model_hash", "");
+    g.set_attr_string("config", "");
+    write_run_curves(g, r.curves);
+    auto& group = groups[{r.cell, r.method}];
+    group.cell = r.cell;
+    group.method = r.method;
+    if (r.status == "complete") group.runs.push_back(&r.curves);
+  }
+  std::vector<MethodCurves> list;
+  for (auto& [key, g] : groups) list.push_back(g);
+  SummaryOptions options;
+  options.step_interval = 100;
+  options.resamples = 200;
+  write_summary(root, list, options);
+  writer.commit();
+}
+
+class ReportTest : public testing::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    runs_ = constructed_runs();
+    write_results(file("results.h5"), runs_);
+  }
+  std::string path() const { return file("results.h5").string(); }
+  // Runs `qshape ARGS` in dir(), with `env` (VAR=value ...) before it.
+  testing::CommandResult cli(const std::string& args, const std::string& env = "") const {
+    return run_command("cd " + shell_quote(dir().string()) + " && " + env + " " + shell_quote(QSHAPE_CLI_PATH) + " " +
+                       args);
+  }
+  std::vector<ConstructedRun> runs_;
+};
+
+const MethodReport& method_of(const CellReport& cell, const std::string& name) {
+  for (const MethodReport& m : cell.methods)
+    if (m.method == name) return m;
+  throw std::runtime_error("no method " + name);
+}
+
+const Comparison& comparison_of(const CellReport& cell, const std::string& metric, const std::string& method,
+                                const std::string& baseline) {
+  for (const Comparison& c : cell.comparisons)
+    if (c.metric == metric && c.method == method && c.baseline == baseline) return c;
+  throw std::runtime_error("no comparison " + method + " vs " + baseline);
+}
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+TEST(ReportDefaults, ThresholdsPerFamily) {
+  EXPECT_EQ(default_threshold("acrobot"), -100);
+  EXPECT_EQ(default_threshold("acrobot-restricted"), -100);
+  EXPECT_EQ(default_threshold("pendulum-disjoint"), -200);
+  EXPECT_TRUE(std::isnan(default_threshold("cartpole")));
+  const auto& pairs = report_comparison_pairs();
+  ASSERT_EQ(pairs.size(), 3u);
+  EXPECT_EQ(pairs[0], (std::pair<std::string, std::string>{"shaping", "scratch"}));
+}
+
+TEST(ReportDefaults, EstimateDropsNaNs) {
+  // {1, 2, NaN, 6}: n = 3, mean 3, sample std sqrt(((1-3)^2 + (2-3)^2 + (6-3)^2) / 2) = sqrt(7).
+  const Estimate e = estimate({1, 2, std::nan(""), 6}, 3, 500, 0.9);
+  EXPECT_EQ(e.n, 3u);
+  EXPECT_DOUBLE_EQ(e.mean, 3);
+  EXPECT_DOUBLE_EQ(e.std, std::sqrt(7.0));
+  const std::vector<double> x{1, 2, 6};
+  const stats::Interval ci = stats::bootstrap_mean_ci(x, 3, 500, 0.9);
+  EXPECT_EQ(e.ci.low, ci.low);
+  EXPECT_EQ(e.ci.high, ci.high);
+  const Estimate none = estimate({std::nan("")}, 0, 10, 0.95);
+  EXPECT_EQ(none.n, 0u);
+  EXPECT_TRUE(std::isnan(none.mean) && std::isnan(none.ci.low));
+}
+
+TEST_F(ReportTest, NumbersMatchTheHandComputation) {
+  ReportOptions options;
+  options.thresholds["dqn"] = -250;
+  options.resamples = 2000;
+  options.seed = 11;
+  const Report report = compute_report(path(), options);
+  EXPECT_EQ(report.grid_name, "constructed");
+  EXPECT_EQ(report.window, 7);
+  ASSERT_EQ(report.runs.size(), runs_.size());
+  ASSERT_EQ(report.cells.size(), 2u);
+  const CellReport& dqn = report.cells[0];
+  EXPECT_EQ(dqn.name, kDqn);
+  EXPECT_EQ(dqn.algo, "dqn");
+  EXPECT_EQ(dqn.source_task, "acrobot");
+  EXPECT_EQ(dqn.target_task, "acrobot-restricted");
+  EXPECT_EQ(dqn.threshold, -250);
+  ASSERT_EQ(dqn.methods.size(), 4u);
+  EXPECT_EQ(dqn.methods[0].method, "scratch");  // the runs' order
+  EXPECT_EQ(dqn.methods[3].method, "direct+shaping");
+
+  // Source: final returns -85, -75 -> mean -80, std sqrt(50); n 2.
+  ASSERT_TRUE(dqn.source.has_value());
+  EXPECT_EQ(dqn.source->final_return.n, 2u);
+  EXPECT_DOUBLE_EQ(dqn.source->final_return.mean, -80);
+  EXPECT_DOUBLE_EQ(dqn.source->final_return.std, std::sqrt(50.0));
+  EXPECT_DOUBLE_EQ(dqn.source->auc.mean, -85);  // constant curves -90, -80
+
+  // scratch: AUC -310, -300, -290 (mean -300, std 10); final -260, -250, -240.
+  const MethodReport& scratch = method_of(dqn, "scratch");
+  EXPECT_EQ(scratch.runs, 3u);
+  EXPECT_EQ(scratch.complete, 3u);
+  EXPECT_DOUBLE_EQ(scratch.auc.mean, -300);
+  EXPECT_DOUBLE_EQ(scratch.auc.std, 10);
+  EXPECT_DOUBLE_EQ(scratch.final_return.mean, -250);
+  EXPECT_DOUBLE_EQ(scratch.final_return.std, 10);
+  EXPECT_EQ(scratch.auc_from_step, 100);
+  EXPECT_EQ(scratch.auc_to_step, 1000);
+  const std::vector<double> scratch_auc{-310, -300, -290};
+  const stats::Interval ci = stats::bootstrap_mean_ci(scratch_auc, 11, 2000, 0.95);
+  EXPECT_EQ(scratch.auc.ci.low, ci.low);
+  EXPECT_EQ(scratch.auc.ci.high, ci.high);
+  EXPECT_LE(ci.low, -300);
+  EXPECT_GE(ci.high, -300);
+  // Threshold -250 for s_i = a + 20 c_i: seed k reaches it when 20 c_i >= 150 - 10 k,
+  // i.e. c_i >= 7.5, 7, 6.5 -> episodes 9, 8, 7 -> steps 1000, 900, 800; median 900.
+  EXPECT_EQ(scratch.reached, 3u);
+  ASSERT_TRUE(scratch.median_steps.has_value());
+  EXPECT_EQ(*scratch.median_steps, 900);
+  // direct: AUC -260, -250, -240; c_i >= 5, 4.5, 4 -> episodes 5, 5, 4 -> 600, 600, 500; median 600.
+  const MethodReport& direct = method_of(dqn, "direct");
+  EXPECT_DOUBLE_EQ(direct.auc.mean, -250);
+  EXPECT_EQ(direct.reached, 3u);
+  EXPECT_EQ(direct.median_steps.value_or(-1), 600);
+  // shaping: AUC -120, -110, -100; s_0 = a + 60 = -240, -230, -220 >= -250 -> all at step 100.
+  const MethodReport& shaping = method_of(dqn, "shaping");
+  EXPECT_DOUBLE_EQ(shaping.auc.mean, -110);
+  EXPECT_DOUBLE_EQ(shaping.final_return.mean, -60);
+  EXPECT_EQ(shaping.median_steps.value_or(-1), 100);
+  // direct+shaping: 3 runs, 2 complete; AUC -100, -300 (mean -200, std sqrt(2 * 100^2) = 141.42);
+  // steps: 100 and never -> 1 of 2 reach, median never (fewer than half... exactly half is not enough:
+  // the upper middle value is never).
+  const MethodReport& both = method_of(dqn, "direct+shaping");
+  EXPECT_EQ(both.runs, 3u);
+  EXPECT_EQ(both.complete, 2u);
+  EXPECT_EQ(both.auc.n, 2u);
+  EXPECT_DOUBLE_EQ(both.auc.mean, -200);
+  EXPECT_DOUBLE_EQ(both.auc.std, 100 * std::sqrt(2.0));
+  EXPECT_EQ(both.reached, 1u);
+  EXPECT_FALSE(both.median_steps.has_value());
+
+  // Per run.
+  for (const ReportRun& r : report.runs) {
+    if (r.cell == kDqn && r.method == "shaping" && r.seed == 2) {
+      EXPECT_EQ(r.run_id, kDqn + "/shaping/seed2");
+      EXPECT_EQ(r.auc, -100);
+      EXPECT_EQ(r.final_return, -50);
+      EXPECT_EQ(r.steps_to_threshold.value_or(-1), 100);
+    }
+    if (r.status == "failed") {
+      EXPECT_TRUE(std::isnan(r.auc) && std::isnan(r.final_return) && !r.steps_to_threshold) << r.run_id;
+    }
+  }
+
+  // td3: default threshold -200 (the dqn override does not apply); n = 1: std NaN, CI [v, v].
+  const CellReport& td3 = report.cells[1];
+  EXPECT_EQ(td3.threshold, -200);
+  ASSERT_EQ(td3.methods.size(), 1u);
+  EXPECT_EQ(td3.methods[0].auc.mean, -150);
+  EXPECT_TRUE(std::isnan(td3.methods[0].auc.std));
+  EXPECT_EQ(td3.methods[0].auc.ci.low, -150);
+  EXPECT_EQ(td3.methods[0].auc.ci.high, -150);
+  EXPECT_EQ(td3.methods[0].auc_from_step, 200);
+  EXPECT_EQ(td3.methods[0].median_steps.value_or(-1), 200);  // first episode ends at 200
+  EXPECT_TRUE(td3.comparisons.empty());
+  ASSERT_TRUE(td3.source.has_value());
+  EXPECT_EQ(td3.source->final_return.mean, -450);
+}
+
+TEST_F(ReportTest, ShapingIsClearlyBetter) {
+  ReportOptions options;
+  options.resamples = 3000;
+  const Report report = compute_report(path(), options);
+  const CellReport& dqn = report.cells[0];
+  ASSERT_EQ(dqn.comparisons.size(), 6u);  // 3 pairs x {auc, final_return}
+  // shaping vs scratch, AUC: -110 - (-300) = +190; every shaping run beats every scratch run: P = 1.
+  const Comparison& ss = comparison_of(dqn, "auc", "shaping", "scratch");
+  EXPECT_DOUBLE_EQ(ss.difference, 190);
+  EXPECT_DOUBLE_EQ(ss.mean_method, -110);
+  EXPECT_DOUBLE_EQ(ss.mean_baseline, -300);
+  EXPECT_EQ(ss.probability_of_improvement, 1);
+  const std::vector<double> shaping{-120, -110, -100}, scratch{-310, -300, -290};
+  const stats::Interval ci = stats::bootstrap_mean_difference_ci(shaping, scratch, 0, 3000, 0.95);
+  EXPECT_EQ(ss.ci.low, ci.low);
+  EXPECT_EQ(ss.ci.high, ci.high);
+  EXPECT_GT(ss.ci.low, 0);  // every resampled difference is within [170, 210]
+  EXPECT_GE(ss.ci.low, 170);
+  EXPECT_LE(ss.ci.high, 210);
+  // Final return: -60 - (-250) = +190 too.
+  EXPECT_DOUBLE_EQ(comparison_of(dqn, "final_return", "shaping", "scratch").difference, 190);
+  // shaping vs direct: -110 - (-250) = +140, P = 1.
+  const Comparison& sd = comparison_of(dqn, "auc", "shaping", "direct");
+  EXPECT_DOUBLE_EQ(sd.difference, 140);
+  EXPECT_EQ(sd.probability_of_improvement, 1);
+  EXPECT_GT(sd.ci.low, 0);
+  // direct+shaping {-100, -300} vs scratch {-310, -300, -290}: difference -200 - (-300) = +100;
+  // pairs: -100 beats all 3; -300 beats -310, ties -300 (1/2), loses to -290 -> 4.5 / 6 = 0.75.
+  const Comparison& ds = comparison_of(dqn, "auc", "direct+shaping", "scratch");
+  EXPECT_EQ(ds.n_method, 2u);
+  EXPECT_EQ(ds.n_baseline, 3u);
+  EXPECT_DOUBLE_EQ(ds.difference, 100);
+  EXPECT_DOUBLE_EQ(ds.probability_of_improvement, 0.75);
+  // The reverse question has the opposite sign: scratch is worse than shaping.
+  EXPECT_LT(ss.mean_baseline, ss.mean_method);
+}
+
+TEST_F(ReportTest, PrintsEveryCellMethodAndComparison) {
+  ReportOptions options;
+  options.resamples = 500;
+  const Report report = compute_report(path(), options);
+  std::ostringstream out;
+  print_report(out, report);
+  const std::string text = out.str();
+  for (const std::string& part :
+       {std::string("grid 'constructed', 2 cells, 16 runs (15 complete;"), "\n" + kDqn + "  (dqn: acrobot -> acrobot-restricted, threshold -100, AUC over steps 100..1000)",
+        "\n" + kTd3 + "  (td3: pendulum -> pendulum-restricted, threshold -200", std::string("source on acrobot: final -80.0"),
+        std::string("\n  scratch            3/3  -250.0 ["), std::string("\n  direct+shaping     2/3"),
+        std::string("shaping vs scratch         AUC    difference +190.0 ["), std::string("P(improvement) 1.00  (n 3 vs 3)"),
+        std::string("direct+shaping vs scratch  AUC    difference +100.0"), std::string("P(improvement) 0.75  (n 2 vs 3)")})
+    EXPECT_NE(text.find(part), std::string::npos) << "missing: " << part << "\n" << text;
+}
+
+TEST_F(ReportTest, CsvFilesHoldEveryRunAndStatistic) {
+  ReportOptions options;
+  options.thresholds[kDqn] = -250;  // by cell name
+  options.resamples = 500;
+  const Report report = compute_report(path(), options);
+  const fs::path out = dir() / "new" / "csv";  // created with its parent
+  write_report_csv(out, report);
+  const std::string runs = read_text(out / "runs.csv");
+  EXPECT_EQ(runs.substr(0, runs.find('\n')), "run_id,cell,method,seed,status,final_return,auc,steps_to_threshold");
+  EXPECT_EQ(std::count(runs.begin(), runs.end(), '\n'), static_cast<std::ptrdiff_t>(1 + runs_.size()));
+  // scratch seed 1: f = -250, AUC = -300, reaches at 900; the failed run has empty fields.
+  EXPECT_NE(runs.find("\n" + kDqn + "/scratch/seed1," + kDqn + ",scratch,1,complete,-250,-300,900\n"), std::string::npos)
+      << runs;
+  EXPECT_NE(runs.find("\n" + kDqn + "/direct+shaping/seed2," + kDqn + ",direct+shaping,2,failed,,,\n"), std::string::npos)
+      << runs;
+  EXPECT_NE(runs.find("\n" + kDqn + "/direct+shaping/seed1," + kDqn + ",direct+shaping,1,complete,-250,-300,\n"),
+            std::string::npos) << runs;  // never reaches: empty
+
+  const std::string summary = read_text(out / "summary.csv");
+  EXPECT_EQ(summary.substr(0, summary.find('\n')),
+            "cell,method,task,runs,complete,final_n,final_mean,final_ci_low,final_ci_high,final_std,auc_n,auc_mean,"
+            "auc_ci_low,auc_ci_high,auc_std,auc_from_step,auc_to_step,threshold,reached,median_steps_to_threshold");
+  // 2 + 4 + 2 rows (dqn source + 4 methods, td3 source + scratch) and the header.
+  EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 8);
+  const MethodReport& scratch = method_of(report.cells[0], "scratch");
+  std::ostringstream want;
+  want << "\n" << kDqn << ",scratch,acrobot-restricted,3,3,3,-250,";
+  EXPECT_NE(summary.find(want.str()), std::string::npos) << summary;
+  EXPECT_NE(summary.find(",3,-300,"), std::string::npos) << summary;
+  EXPECT_NE(summary.find(",100,1000,-250,3,900\n"), std::string::npos) << summary;  // scratch's tail
+  EXPECT_NE(summary.find(",direct+shaping,acrobot-restricted,3,2,2,-150,"), std::string::npos) << summary;
+  EXPECT_NE(summary.find(",100,1000,-250,1,\n"), std::string::npos) << summary;  // median never: empty
+  EXPECT_GT(scratch.auc.ci.high, scratch.auc.ci.low);
+
+  const std::string comparisons = read_text(out / "comparisons.csv");
+  EXPECT_EQ(comparisons.substr(0, comparisons.find('\n')),
+            "cell,metric,method,baseline,n_method,n_baseline,mean_method,mean_baseline,difference,ci_low,ci_high,"
+            "probability_of_improvement");
+  EXPECT_EQ(std::count(comparisons.begin(), comparisons.end(), '\n'), 7);
+  EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,shaping,scratch,3,3,-110,-300,190,"), std::string::npos) << comparisons;
+  EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,direct+shaping,scratch,2,3,-200,-300,100,"), std::string::npos)
+      << comparisons;
+  EXPECT_NE(comparisons.find(",0.75\n"), std::string::npos) << comparisons;
+}
+
+TEST_F(ReportTest, BadInputIsAClearError) {
+  // Missing file.
+  expect_error<std::runtime_error>([&] { compute_report(file("missing.h5").string()); },
+                                   {"missing.h5", "No such file"});
+  // Not HDF5.
+  std::ofstream(file("text.h5")) << "hello\n";
+  expect_error<std::runtime_error>([&] { compute_report(file("text.h5").string()); }, {"text.h5", "not an HDF5 file"});
+  // Another qshape format (a run file), and no format at all.
+  {
+    h5::AtomicFileWriter writer(file("run.h5"));
+    h5::write_format(writer.root(), "qshape-run", 1);
+    writer.commit();
+  }
+  expect_error<std::runtime_error>([&] { compute_report(file("run.h5").string()); },
+                                   {file("run.h5").string() + ": not a qshape results file", "qshape-run"});
+  {
+    h5::AtomicFileWriter writer(file("plain.h5"));
+    writer.root().create_group("runs");
+    writer.commit();
+  }
+  expect_error<std::runtime_error>([&] { compute_report(file("plain.h5").string()); },
+                                   {"plain.h5: not a qshape results file", "no qshape_format"});
+  // A newer version.
+  {
+    h5::AtomicFileWriter writer(file("v2.h5"));
+    h5::write_format(writer.root(), "qshape-results", 2);
+    writer.commit();
+  }
+  expect_error<std::runtime_error>([&] { compute_report(file("v2.h5").string()); },
+                                   {"v2.h5: not a qshape results file", "version 2"});
+  // A results file without /summary.
+  {
+    h5::AtomicFileWriter writer(file("nosummary.h5"));
+    write_results_header(writer.root(), "x", "");
+    writer.root().create_group("runs");
+    writer.commit();
+  }
+  expect_error<std::runtime_error>([&] { compute_report(file("nosummary.h5").string()); },
+                                   {"nosummary.h5", "no /summary group"});
+
+  // CSV directories that cannot be made: under a regular file, or a file itself.
+  const Report report = compute_report(path(), ReportOptions{{}, 100, 0.95, 0});
+  std::ofstream(file("plain.txt")) << "x";
+  expect_error<std::runtime_error>([&] { write_report_csv(file("plain.txt") / "csv", report); },
+                                   {"cannot create directory", "plain.txt/csv"});
+  expect_error<std::runtime_error>([&] { write_report_csv(file("plain.txt"), report); },
+                                   {"plain.txt", "is not a directory"});
+}
+
+TEST_F(ReportTest, CommandPrintsWritesCsvAndRefusesBadInput) {
+  const auto r = cli("report results.h5 --csv out --threshold-dqn=-250 --resamples 300");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find(kDqn + "  (dqn: acrobot -> acrobot-restricted, threshold -250"), std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find(kTd3 + "  (td3: pendulum -> pendulum-restricted, threshold -200"), std::string::npos)
+      << r.output;
+  EXPECT_TRUE(fs::exists(file("out/runs.csv")) && fs::exists(file("out/summary.csv")) &&
+              fs::exists(file("out/comparisons.csv")));
+  // Space-separated negative value, family and KEY=X forms.
+  const auto family = cli("report results.h5 --threshold-acrobot -150 --threshold " + shell_quote(kTd3 + "=-175"));
+  ASSERT_EQ(family.exit_code, 0) << family.output;
+  EXPECT_NE(family.output.find("threshold -150,"), std::string::npos) << family.output;
+  EXPECT_NE(family.output.find("threshold -175,"), std::string::npos) << family.output;
+
+  const auto bad_threshold = cli("report results.h5 --threshold dqn=abc");
+  EXPECT_NE(bad_threshold.exit_code, 0);
+  EXPECT_NE(bad_threshold.output.find("'abc' is not a number"), std::string::npos) << bad_threshold.output;
+  const auto missing = cli("report nothing.h5");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("nothing.h5"), std::string::npos) << missing.output;
+  {
+    h5::AtomicFileWriter writer(file("run.h5"));
+    h5::write_format(writer.root(), "qshape-run", 1);
+    writer.commit();
+  }
+  const auto foreign = cli("report run.h5");
+  EXPECT_NE(foreign.exit_code, 0);
+  EXPECT_NE(foreign.output.find("run.h5: not a qshape results file"), std::string::npos) << foreign.output;
+  std::ofstream(file("blocker")) << "x";
+  const auto csv = cli("report results.h5 --csv blocker/csv");
+  EXPECT_NE(csv.exit_code, 0);
+  EXPECT_NE(csv.output.find("cannot create directory blocker/csv"), std::string::npos) << csv.output;
+  // --png without a usable Python: a clear message.
+  const auto no_python = cli("report results.h5 --png f.png", "QSHAPE_PYTHON=/nonexistent/python3");
+  EXPECT_NE(no_python.exit_code, 0);
+  EXPECT_NE(no_python.output.find("--png needs /nonexistent/python3"), std::string::npos) << no_python.output;
+  EXPECT_FALSE(fs::exists(file("f.png")));
+}
+
+TEST_F(ReportTest, CommandDrawsTheFigure) {
+  const std::string python = testing::python_with_h5py();
+  if (python != "/usr/bin/python3" ||
+      run_command("/usr/bin/python3 -c 'import h5py, matplotlib'").exit_code != 0)
+    GTEST_SKIP() << "no /usr/bin/python3 with h5py and matplotlib";
+  const auto r = cli("report results.h5 --png figure.png --resamples 100");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ASSERT_TRUE(fs::exists(file("figure.png"))) << r.output;
+  std::ifstream in(file("figure.png"), std::ios::binary);
+  char magic[4] = {};
+  in.read(magic, 4);
+  EXPECT_EQ(std::string(magic + 1, 3), "PNG");
+  // The plotting script with the source runs too (the report drew without them).
+  const std::string tool = std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py";
+  const auto p = run_command(python + " " + shell_quote(tool) + " " + shell_quote(path()) + " --out " +
+                             shell_quote(file("p.png").string()) + " --with-source --x steps");
+  EXPECT_EQ(p.exit_code, 0) << p.output;
+  EXPECT_TRUE(fs::exists(file("p.png")));
+}
+
+}  // namespace
+}  // namespace qshape
