@@ -6,6 +6,7 @@
 // start from the same networks; a bad grid fails before anything runs; and
 // `qshape report` reads the file.
 #include "qshape/experiment.hpp"
+#include "qshape/report.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -93,6 +94,7 @@ class ExperimentTest : public ::testing::Test {
   void check_two_jobs_write_the_same_file();
   void check_documented_layout();
   void check_report();
+  void check_flop_limit();
   static void TearDownTestSuite() {
     std::error_code ignored;
     fs::remove_all(*dir_, ignored);
@@ -149,7 +151,7 @@ void ExperimentTest::check_every_run_completes() {
     EXPECT_EQ((*progress_)[k].failed, 0u);
   }
   EXPECT_EQ(cli_->exit_code, 0) << cli_->output;
-  EXPECT_NE(cli_->output.find("20 runs, 20 complete, 0 failed or skipped"), std::string::npos) << cli_->output;
+  EXPECT_NE(cli_->output.find("20 complete, 0 failed or skipped"), std::string::npos) << cli_->output;
 }
 
 void ExperimentTest::check_target_methods_differ() {
@@ -253,7 +255,7 @@ for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
     assert sorted(oa.attrs) == sorted(ob.attrs), name
     for k in oa.attrs:
-        if k == "wall_time":
+        if k in ("wall_time", "grid_wall_time", "jobs"):  # timings, and how the grid was run
             continue
         va, vb = oa.attrs[k], ob.attrs[k]
         assert np.array_equal(va, vb), f"{name} attr {k}: {va!r} != {vb!r}"
@@ -386,6 +388,35 @@ void ExperimentTest::check_report() {
   EXPECT_EQ(lines, 1 + grid_->runs.size());
 }
 
+// The FLOPs of the grid's updates, counted by hand (nn_bench.hpp's rule,
+// F = sum of 2 in out B over layers, F1 the first layer's):
+//   dqn zoo, batch 128, source {6, 16, 16, 3}: F = 256 (96 + 256 + 48) = 102400,
+//     F1 = 256 * 96 = 24576, one update = 3F + F - F1 = 385024;
+//   target {6, 16, 16, 2}: F = 256 (96 + 256 + 32) = 98304, 4F - F1 = 368640;
+//   td3 rltools, batch 100, actor {3, 64, 64, 1}: Fa = 200 * 4352 = 870400,
+//     Fa1 = 38400; critic {4, 64, 64, 1}: Fc = 200 * 4416 = 883200, Fc1 = 51200;
+//     every step Fa + 2 Fc + 2 (3 Fc - Fc1) = 7833600, actor step
+//     3 Fa - Fa1 + 2 Fc = 4339200 every 2nd step: 7833600 + 2169600 = 10003200
+//     (sources and targets alike: the action is one torque either way).
+void ExperimentTest::check_flop_limit() {
+  const ComputeReport c = compute_flop_limit((*dir_ / "jobs2.h5").string(), 100.0);
+  double expected = 0;
+  std::int64_t updates = 0;
+  for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
+    const RunSpec& run = grid_->runs[i];
+    const double per_update = grid_->cells[run.cell].algo == "td3" ? 10003200.0
+                              : run.role == RunRole::Source       ? 385024.0
+                                                                  : 368640.0;
+    expected += per_update * static_cast<double>((*outcomes_)[i].curves.updates);
+    updates += (*outcomes_)[i].curves.updates;
+  }
+  EXPECT_EQ(c.updates, updates);
+  EXPECT_DOUBLE_EQ(c.update_flops, expected);
+  EXPECT_EQ(c.jobs, 2);
+  EXPECT_GT(c.wall_time, 0.0);
+  EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (100.0e9 * 2));
+}
+
 // One test for everything that needs the grid's results, so that the grid
 // runs once (ctest runs every test in a process of its own).
 TEST_F(ExperimentTest, TinyGridEndToEnd) {
@@ -413,6 +444,10 @@ TEST_F(ExperimentTest, TinyGridEndToEnd) {
   {
     SCOPED_TRACE("qshape report");
     check_report();
+  }
+  {
+    SCOPED_TRACE("FLOP limit");
+    check_flop_limit();
   }
 }
 

@@ -67,7 +67,9 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
 
 // Writes results.h5 atomically (layout: docs/results_layout.md): the grid
 // text, every run with its curves and attributes, each source's networks and
-// Z, and per cell and method the summary curves across seeds.
-void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes);
+// Z, and per cell and method the summary curves across seeds. `wall_time`
+// (seconds for the whole grid) and `jobs` are stored as root attributes.
+void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes,
+                              double wall_time = 0, int jobs = 1);
 
 }  // namespace qshape

@@ -38,6 +38,18 @@
 
 namespace qshape {
 
+// Counted FLOPs of one DQN update of a net of `sizes` on a batch (see above).
+double dqn_update_flops(const std::vector<Eigen::Index>& sizes, Eigen::Index batch);
+// Counted FLOPs of one actor-critic train_step (see above), the actor update
+// amortised over policy_delay.
+double actor_critic_update_flops(const std::vector<Eigen::Index>& actor_sizes,
+                                 const std::vector<Eigen::Index>& critic_sizes, std::size_t num_critics,
+                                 std::int64_t policy_delay, Eigen::Index batch);
+
+// The single-thread float GEMM rate (GFLOP/s) of an n x n x n product
+// measured now: the median of `repetitions` timings of at least 0.2 s each.
+double gemm_gflops_now(Eigen::Index n = 1024, int repetitions = 3);
+
 // CPU seconds consumed so far by the calling thread. The benchmarks time
 // with it rather than the wall clock, so that a busy shared machine
 // (preemption) does not count against the code under test.

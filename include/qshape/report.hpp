@@ -140,4 +140,23 @@ void print_report(std::ostream& out, const Report& report);
 // docs/results_layout.md, "Report".
 void write_report_csv(const std::filesystem::path& dir, const Report& report);
 
+// The grid's compute next to the machine's limit (issue 6, "Performance"):
+// the FLOPs of every gradient step the complete runs took (counted as
+// nn_bench.hpp counts them, from each run's resolved settings and `updates`)
+// over the GEMM rate, against the grid's wall time.
+struct ComputeReport {
+  std::int64_t updates = 0;   // gradient steps of the complete runs
+  double update_flops = 0;    // their counted FLOPs
+  double gemm_gflops = 0;     // single-thread GEMM rate the limit is computed with
+  std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
+  double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
+  // The FLOP limit: update_flops / (gemm_gflops * jobs), in seconds.
+  double limit_seconds() const { return update_flops / (gemm_gflops * 1e9 * static_cast<double>(jobs)); }
+};
+// Reads the runs' updates and the grid text (re-parsed for the resolved
+// settings) from a results file; gemm_gflops is stored as given.
+ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops);
+// One paragraph: FLOPs, the limit, the wall time and their ratio.
+void print_compute_report(std::ostream& out, const ComputeReport& compute);
+
 }  // namespace qshape

@@ -1,4 +1,5 @@
 // qshape experiment GRID.toml --out results.h5 [--jobs N]
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 
@@ -36,12 +37,14 @@ void run(const ExperimentOptions& o) {
   check_output_path("--out", o.out);  // before hours of work, not after
   std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs\n", grid.name.c_str(),
                grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs);
+  const auto start = std::chrono::steady_clock::now();
   const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress);
-  write_experiment_results(o.out, grid, outcomes);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  write_experiment_results(o.out, grid, outcomes, wall, o.jobs);
   std::size_t bad = 0;
   for (const auto& outcome : outcomes) bad += outcome.status != RunOutcome::Status::Complete;
-  std::printf("%s: %zu runs, %zu complete, %zu failed or skipped\n", o.out.c_str(), outcomes.size(),
-              outcomes.size() - bad, bad);
+  std::printf("%s: %zu runs in %.1f s with %d jobs, %zu complete, %zu failed or skipped\n", o.out.c_str(),
+              outcomes.size(), wall, o.jobs, outcomes.size() - bad, bad);
   if (bad > 0) {
     for (std::size_t i = 0; i < outcomes.size(); ++i)
       if (outcomes[i].status != RunOutcome::Status::Complete)

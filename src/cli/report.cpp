@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "qshape/nn_bench.hpp"
 #include "qshape/report.hpp"
 
 #ifndef QSHAPE_TOOLS_DIR
@@ -24,6 +25,7 @@ struct ReportCommandOptions {
   std::vector<std::string> thresholds;      // --threshold KEY=X
   std::size_t resamples = 10000;
   std::uint64_t seed = 0;
+  bool compute = false;
 };
 
 std::string quote(const std::string& text) {
@@ -77,6 +79,7 @@ void run(const ReportCommandOptions& o) {
   }
   const Report report = compute_report(o.results, options);
   print_report(std::cout, report);
+  if (o.compute) print_compute_report(std::cout, compute_flop_limit(o.results, gemm_gflops_now()));
   std::cout.flush();
   if (!o.csv.empty()) {
     write_report_csv(o.csv, report);
@@ -107,6 +110,8 @@ void add_report_command(CLI::App& app) {
   cmd->add_option("--resamples", o->resamples, "bootstrap resamples per CI")->check(CLI::Range(1, 10000000))
       ->capture_default_str();
   cmd->add_option("--seed", o->seed, "bootstrap seed")->capture_default_str();
+  cmd->add_flag("--compute", o->compute,
+                "also measure a GEMM now and compare the grid's wall time with its FLOP limit (about 1 s)");
   cmd->callback([o] { run(*o); });
 }
 

@@ -8,6 +8,7 @@
 #include <limits>
 #include <numeric>
 #include <stdexcept>
+#include <type_traits>
 
 #include "qshape/loss.hpp"
 #include "qshape/pendulum.hpp"
@@ -77,16 +78,35 @@ UnitActionMap checked_map(const ActorCriticConfig& config, const ActionSpace& sp
 // GCC bug 105593).
 template <class Scalar>
 void tanh_in_place(Eigen::Ref<ActorCriticMatrix<Scalar>> y) {
-  for (Eigen::Index j = 0; j < y.cols(); ++j)
-    for (Eigen::Index k = 0; k < y.rows(); ++k) y(k, j) = std::tanh(y(k, j));
+  const Eigen::Index rows = y.rows(), cols = y.cols(), ld = y.outerStride();
+  Scalar* data = y.data();
+  if (ld == rows) {  // contiguous: one flat loop (the same std::tanh per entry)
+    const Eigen::Index size = rows * cols;
+    for (Eigen::Index i = 0; i < size; ++i) data[i] = std::tanh(data[i]);
+    return;
+  }
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index k = 0; k < rows; ++k) data[k + j * ld] = std::tanh(data[k + j * ld]);
 }
 
 // torques (action_dim x B) = map(y) entry by entry.
 template <class Scalar>
 void to_torques(const UnitActionMap& map, const ActorCriticMatrix<Scalar>& y, ActorCriticMatrix<Scalar>& torques) {
   torques.resize(y.rows(), y.cols());
-  for (Eigen::Index j = 0; j < y.cols(); ++j)
-    for (Eigen::Index k = 0; k < y.rows(); ++k) torques(k, j) = static_cast<Scalar>(map.torque(y(k, j)));
+  const Eigen::Index size = y.size();  // both contiguous, same shape
+  const Scalar* in = y.data();
+  Scalar* out = torques.data();
+  for (Eigen::Index i = 0; i < size; ++i) out[i] = static_cast<Scalar>(map.torque(in[i]));
+}
+
+// out (rows x cols, contiguous) = in (rows x cols, column stride ld): the
+// minibatch blocks are a few rows high, where a per-column memcpy costs more
+// than the copy itself.
+template <class Scalar>
+void copy_block(Scalar* out, Eigen::Index out_ld, const Scalar* in, Eigen::Index in_ld, Eigen::Index rows,
+                Eigen::Index cols) {
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index k = 0; k < rows; ++k) out[k + j * out_ld] = in[k + j * in_ld];
 }
 
 // Exploration noise of the rollouts, one process per env and action entry:
@@ -242,8 +262,9 @@ void stack_critic_input(Eigen::Ref<ActorCriticMatrix<Scalar>> x,
                                 std::to_string(x.cols()) + ", obs " + std::to_string(obs.rows()) + " x " +
                                 std::to_string(obs.cols()) + ", torques " + std::to_string(torques.rows()) + " x " +
                                 std::to_string(torques.cols()) + "; expected (obs + torques rows) x B each");
-  x.topRows(obs.rows()) = obs;
-  x.bottomRows(torques.rows()) = torques;
+  const Eigen::Index b = obs.cols(), d = obs.rows(), a = torques.rows(), ld = x.outerStride();
+  copy_block<Scalar>(x.data(), ld, obs.data(), obs.outerStride(), d, b);
+  copy_block<Scalar>(x.data() + d, ld, torques.data(), torques.outerStride(), a, b);
 }
 
 template <class Scalar>
@@ -340,33 +361,44 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
                                 std::to_string(batch.actions.rows()) + " x " + std::to_string(batch.actions.cols()) +
                                 ", expected " + std::to_string(action_dim_) + " x " +
                                 std::to_string(batch.obs.cols()) + " (continuous actions in torque units)");
-  obs_ = batch.obs.template cast<Scalar>();
-  torques_ = batch.actions.template cast<Scalar>();
-  next_obs_ = batch.next_obs.template cast<Scalar>();
-  rewards_ = batch.rewards.template cast<Scalar>();
-  terminated_ = batch.terminated.template cast<Scalar>();
-  td_target(next_obs_, rewards_, terminated_, rng, target_);
-  if (potential_) {
-    if (batch.phi.size() != batch.obs.cols())
-      throw std::logic_error("actor-critic train_step: shaping needs the minibatch's cached potentials phi");
-    // Phi(s', a') at the action td_target bootstrapped on (next_torque_).
-    phi_next_float_.resize(batch.obs.cols());
-    potential_->evaluate(batch.next_obs, next_torque_.template cast<float>(), phi_next_float_);
-    phi_next_ = phi_next_float_.transpose().template cast<Scalar>();
-    phi_ = batch.phi.template cast<Scalar>();
-    add_shaping_term<Scalar>(target_, terminated_, phi_, phi_next_, config_.gamma, shaping_scale_);
+  // The float agent reads the minibatch where it lies; the double agent
+  // (tests, gradient checks) works on converted copies.
+  const auto run = [&](const ConstMatrixRef& obs, const ConstMatrixRef& torques, const ConstMatrixRef& next_obs,
+                       const ConstMatrixRef& rewards, const ConstMatrixRef& terminated) {
+    td_target(next_obs, rewards, terminated, rng, target_);
+    if (potential_) {
+      if (batch.phi.size() != batch.obs.cols())
+        throw std::logic_error("actor-critic train_step: shaping needs the minibatch's cached potentials phi");
+      // Phi(s', a') at the action td_target bootstrapped on (next_torque_).
+      phi_next_float_.resize(batch.obs.cols());
+      potential_->evaluate(batch.next_obs, next_torque_.template cast<float>(), phi_next_float_);
+      phi_next_ = phi_next_float_.transpose().template cast<Scalar>();
+      phi_ = batch.phi.template cast<Scalar>();
+      add_shaping_term<Scalar>(target_, terminated, phi_, phi_next_, config_.gamma, shaping_scale_);
+    }
+    ActorCriticStep step{critic_loss_gradient(obs, torques, target_), false, std::nan("")};
+    for (std::size_t i = 0; i < critics_.size(); ++i)
+      critic_adams_[i].step(critics_[i].parameters(), critics_[i].gradients());
+    ++num_updates_;
+    if (num_updates_ % config_.policy_delay == 0) {
+      step.actor_updated = true;
+      step.actor_loss = actor_loss_gradient(obs);
+      actor_adam_.step(actor_.parameters(), actor_.gradients());
+      for (std::size_t i = 0; i < critics_.size(); ++i) polyak_update(target_critics_[i], critics_[i], config_.tau);
+      polyak_update(target_actor_, actor_, config_.tau);
+    }
+    return step;
+  };
+  if constexpr (std::is_same_v<Scalar, float>) {
+    return run(batch.obs, batch.actions, batch.next_obs, batch.rewards, batch.terminated);
+  } else {
+    obs_ = batch.obs.template cast<Scalar>();
+    torques_ = batch.actions.template cast<Scalar>();
+    next_obs_ = batch.next_obs.template cast<Scalar>();
+    rewards_ = batch.rewards.template cast<Scalar>();
+    terminated_ = batch.terminated.template cast<Scalar>();
+    return run(obs_, torques_, next_obs_, rewards_, terminated_);
   }
-  ActorCriticStep step{critic_loss_gradient(obs_, torques_, target_), false, std::nan("")};
-  for (std::size_t i = 0; i < critics_.size(); ++i) critic_adams_[i].step(critics_[i].parameters(), critics_[i].gradients());
-  ++num_updates_;
-  if (num_updates_ % config_.policy_delay == 0) {
-    step.actor_updated = true;
-    step.actor_loss = actor_loss_gradient(obs_);
-    actor_adam_.step(actor_.parameters(), actor_.gradients());
-    for (std::size_t i = 0; i < critics_.size(); ++i) polyak_update(target_critics_[i], critics_[i], config_.tau);
-    polyak_update(target_actor_, actor_, config_.tau);
-  }
-  return step;
 }
 
 template <class Scalar>

@@ -124,9 +124,14 @@ DqnAgent::DqnAgent(const DqnConfig& config, std::size_t obs_dim, std::size_t num
 void DqnAgent::greedy_actions(const float* obs, std::size_t n, std::int32_t* actions) {
   const auto rows = q_.input_size();
   const auto cols = static_cast<Eigen::Index>(n);
-  obs_ = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(obs, rows, cols);
   q_values_.resize(q_.output_size(), cols);
-  q_.infer(obs_, q_values_, scratch_);
+  if (n == 1) {
+    // One env (the usual run): the feature-major observation is already a column.
+    q_.infer(Eigen::Map<const Eigen::MatrixXf>(obs, rows, 1), q_values_, scratch_);
+  } else {
+    obs_ = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(obs, rows, cols);
+    q_.infer(obs_, q_values_, scratch_);
+  }
   for (Eigen::Index i = 0; i < cols; ++i) {
     Eigen::Index best;
     q_values_.col(i).maxCoeff(&best);

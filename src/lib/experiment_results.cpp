@@ -60,13 +60,16 @@ void write_source(const h5::Group& group, std::size_t run_index, const RunOutcom
 
 }  // namespace
 
-void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes) {
+void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes,
+                              double wall_time, int jobs) {
   if (outcomes.size() != grid.runs.size())
     throw std::invalid_argument("write_experiment_results: " + std::to_string(outcomes.size()) + " outcomes for " +
                                 std::to_string(grid.runs.size()) + " runs");
   h5::AtomicFileWriter writer(path);
   const auto root = writer.root();
   write_results_header(root, grid.name, grid.text);
+  root.set_attr_double("grid_wall_time", wall_time);
+  root.set_attr_int("jobs", jobs);
   const auto runs = root.create_group("runs");
   for (std::size_t i = 0; i < grid.runs.size(); ++i) write_run(runs.create_group(std::to_string(i)), grid, grid.runs[i], outcomes[i]);
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {

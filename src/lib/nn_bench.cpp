@@ -50,6 +50,37 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
+namespace {
+
+// F (every Linear layer, 2 in out B) and F1 (the first layer's share) of a net on a batch.
+struct NetFlops {
+  double total = 0, first = 0;
+};
+NetFlops net_flops(const std::vector<Eigen::Index>& sizes, Eigen::Index batch) {
+  NetFlops f;
+  for (std::size_t l = 0; l + 1 < sizes.size(); ++l)
+    f.total += 2.0 * static_cast<double>(sizes[l]) * static_cast<double>(sizes[l + 1]) * static_cast<double>(batch);
+  if (sizes.size() >= 2) f.first = 2.0 * static_cast<double>(sizes[0] * sizes[1]) * static_cast<double>(batch);
+  return f;
+}
+
+}  // namespace
+
+double dqn_update_flops(const std::vector<Eigen::Index>& sizes, Eigen::Index batch) {
+  const NetFlops f = net_flops(sizes, batch);
+  return 3.0 * f.total + (f.total - f.first);
+}
+
+double actor_critic_update_flops(const std::vector<Eigen::Index>& actor_sizes,
+                                 const std::vector<Eigen::Index>& critic_sizes, std::size_t num_critics,
+                                 std::int64_t policy_delay, Eigen::Index batch) {
+  const NetFlops a = net_flops(actor_sizes, batch), c = net_flops(critic_sizes, batch);
+  const auto nc = static_cast<double>(num_critics);
+  const double every_step = a.total + nc * c.total + nc * (3.0 * c.total - c.first);
+  const double actor_step = 3.0 * a.total - a.first + 2.0 * c.total;
+  return every_step + actor_step / static_cast<double>(policy_delay);
+}
+
 double thread_cpu_seconds() {
   timespec t{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
@@ -80,14 +111,7 @@ DqnUpdateBench::DqnUpdateBench(std::vector<Eigen::Index> sizes, Eigen::Index bat
   d_q_taken_.resize(1, batch);
   d_q_.resize(n_actions, batch);
 
-  double forward = 0.0;
-  double input_grad = 0.0;
-  for (int l = 0; l < online_.num_layers(); ++l) {
-    const double layer = 2.0 * static_cast<double>(sizes[l] * sizes[l + 1] * batch);
-    forward += layer;
-    if (l > 0) input_grad += layer;
-  }
-  flops_ = 3.0 * forward + input_grad;
+  flops_ = dqn_update_flops(sizes, batch);
   name_ = "dqn_update " + format_sizes(sizes) + " batch " + std::to_string(batch);
 }
 
@@ -135,19 +159,8 @@ ActorCriticUpdateBench::ActorCriticUpdateBench(const std::string& algo, std::vec
     mb.terminated = Eigen::RowVectorXf::Zero(batch);
   }
 
-  const auto layer_flops = [batch](const std::vector<Eigen::Index>& sizes, double& total, double& first) {
-    total = 0.0;
-    for (std::size_t l = 0; l + 1 < sizes.size(); ++l)
-      total += 2.0 * static_cast<double>(sizes[l] * sizes[l + 1] * batch);
-    first = 2.0 * static_cast<double>(sizes[0] * sizes[1] * batch);
-  };
-  double fa = 0, fa1 = 0, fc = 0, fc1 = 0;
-  layer_flops(agent_->actor().sizes(), fa, fa1);
-  layer_flops(agent_->critic(0).sizes(), fc, fc1);
-  const auto nc = static_cast<double>(agent_->num_critics());
-  const double every_step = fa + nc * fc + nc * (3.0 * fc - fc1);
-  const double actor_step = 3.0 * fa - fa1 + 2.0 * fc;
-  flops_ = every_step + actor_step / static_cast<double>(config.policy_delay);
+  flops_ = actor_critic_update_flops(agent_->actor().sizes(), agent_->critic(0).sizes(), agent_->num_critics(),
+                                     config.policy_delay, batch);
   std::string arch = "[";
   for (std::size_t i = 0; i < hidden.size(); ++i) arch += (i ? ", " : "") + std::to_string(hidden[i]);
   name_ = algo + "_update actor/critic " + arch + "] batch " + std::to_string(batch);
@@ -171,6 +184,14 @@ GemmBench::GemmBench(Eigen::Index n, std::uint64_t seed) : n_(n) {
 }
 
 void GemmBench::run() { c_.noalias() = a_ * b_; }
+
+double gemm_gflops_now(Eigen::Index n, int repetitions) {
+  GemmBench gemm(n);
+  gemm.run();
+  std::vector<double> seconds;
+  for (int r = 0; r < std::max(repetitions, 1); ++r) seconds.push_back(seconds_per_call(gemm, 0.2));
+  return gemm.flops() / median(seconds) * 1e-9;
+}
 
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {
   if (options.repetitions < 1 || !(options.min_seconds >= 0.0)) {

@@ -214,12 +214,24 @@ void ReplayBuffer::sample(std::size_t batch_size, RandomStream& rng, Minibatch& 
   out.terminated.resize(b);
   out.phi.resize(with_potentials);
   out.phi_next.resize(with_potentials);
+  // The gather: a few floats per column, copied by plain loops (a memcpy
+  // call per column costs more than the copy).
+  const float* obs = obs_.data();
+  const float* next_obs = next_obs_.data();
+  float* out_obs = out.obs.data();
+  float* out_next_obs = out.next_obs.data();
   for (Eigen::Index j = 0; j < b; ++j) {
     const std::size_t slot = out.indices[static_cast<std::size_t>(j)];
-    std::copy_n(&obs_[slot * spec_.obs_dim], d, out.obs.col(j).data());
-    std::copy_n(&next_obs_[slot * spec_.obs_dim], d, out.next_obs.col(j).data());
+    const float* from = obs + slot * spec_.obs_dim;
+    const float* from_next = next_obs + slot * spec_.obs_dim;
+    for (Eigen::Index k = 0; k < d; ++k) {
+      out_obs[k + j * d] = from[k];
+      out_next_obs[k + j * d] = from_next[k];
+    }
     if (discrete) out.discrete_actions(j) = discrete_actions_[slot];
-    else std::copy_n(&actions_[slot * spec_.action_dim], a, out.actions.col(j).data());
+    else
+      for (Eigen::Index k = 0; k < a; ++k)
+        out.actions(k, j) = actions_[slot * spec_.action_dim + static_cast<std::size_t>(k)];
     out.rewards(j) = rewards_[slot];
     out.terminated(j) = terminated_[slot];
     if (spec_.potentials) {

@@ -11,7 +11,9 @@
 #include <limits>
 #include <stdexcept>
 
+#include "qshape/experiment_config.hpp"
 #include "qshape/hdf5_io.hpp"
+#include "qshape/nn_bench.hpp"
 #include "qshape/results_file.hpp"
 
 namespace qshape {
@@ -452,6 +454,72 @@ void write_report_csv(const fs::path& dir, const Report& report) {
                        csv_number(c.difference), csv_number(c.ci.low), csv_number(c.ci.high),
                        csv_number(c.probability_of_improvement)});
   comparisons.close();
+}
+
+namespace {
+
+std::vector<Eigen::Index> net_sizes(Eigen::Index in, const std::vector<std::int64_t>& hidden, Eigen::Index out) {
+  std::vector<Eigen::Index> sizes{in};
+  sizes.insert(sizes.end(), hidden.begin(), hidden.end());
+  sizes.push_back(out);
+  return sizes;
+}
+
+// Counted FLOPs of one gradient step of a run with `config` on `task`.
+double flops_per_update(const AlgoConfig& config, const Task& task) {
+  const auto obs = static_cast<Eigen::Index>(task.obs_dim());
+  if (const auto* dqn = std::get_if<DqnConfig>(&config))
+    return dqn_update_flops(net_sizes(obs, dqn->net_arch, static_cast<Eigen::Index>(task.action_space.num_actions())),
+                            dqn->batch_size);
+  const auto& ac = std::get<ActorCriticConfig>(config);
+  return actor_critic_update_flops(net_sizes(obs, ac.net_arch_actor, 1), net_sizes(obs + 1, ac.net_arch_critic, 1),
+                                   ac.num_critics(), ac.policy_delay, ac.batch_size);
+}
+
+}  // namespace
+
+ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops) {
+  const auto file = h5::File::open(path);
+  const auto root = file.root();
+  h5::check_format(root, kResultsFormat, 1, kResultsFormatVersion);
+  const GridConfig grid = parse_grid_config(root.attr_string("grid_config"), path + ":grid_config");
+  ComputeReport compute;
+  compute.gemm_gflops = gemm_gflops;
+  if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
+  if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
+  const auto runs = root.open_group("runs");
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    const auto run = runs.open_group(std::to_string(i));
+    if (run.attr_string("status") != "complete") continue;
+    const RunSpec& spec = grid.runs[i];
+    const CellSpec& cell = grid.cells[spec.cell];
+    const std::int64_t updates = run.attr_int("updates");
+    compute.updates += updates;
+    compute.update_flops += static_cast<double>(updates) *
+                            flops_per_update(spec.role == RunRole::Source ? cell.source_config : cell.target_config,
+                                             find_task(spec.task, grid.user_tasks));
+  }
+  return compute;
+}
+
+void print_compute_report(std::ostream& out, const ComputeReport& c) {
+  char line[512];
+  if (c.wall_time <= 0) {
+    std::snprintf(line, sizeof line,
+                  "\ncompute: %lld gradient steps, %.1f TFLOP of updates; single-thread GEMM now %.1f GFLOP/s; FLOP "
+                  "limit with %lld jobs %.1f s (the file does not record the grid's wall time)\n",
+                  static_cast<long long>(c.updates), c.update_flops * 1e-12, c.gemm_gflops,
+                  static_cast<long long>(c.jobs), c.limit_seconds());
+    out << line;
+    return;
+  }
+  std::snprintf(line, sizeof line,
+                "\ncompute: %lld gradient steps, %.1f TFLOP of updates; single-thread GEMM now %.1f GFLOP/s\n"
+                "  FLOP limit with %lld jobs: %.1f s; the grid took %.1f s = %.2f x the limit\n",
+                static_cast<long long>(c.updates), c.update_flops * 1e-12, c.gemm_gflops,
+                static_cast<long long>(c.jobs), c.limit_seconds(), c.wall_time,
+                c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
+  out << line;
 }
 
 }  // namespace qshape
