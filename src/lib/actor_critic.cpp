@@ -99,9 +99,9 @@ void to_torques(const UnitActionMap& map, const ActorCriticMatrix<Scalar>& y, Ac
   for (Eigen::Index i = 0; i < size; ++i) out[i] = static_cast<Scalar>(map.torque(in[i]));
 }
 
-// out (rows x cols, contiguous) = in (rows x cols, column stride ld): the
-// minibatch blocks are a few rows high, where a per-column memcpy costs more
-// than the copy itself.
+// out = in, both rows x cols with column strides out_ld and in_ld. The
+// blocks copied here are a few rows high (observations, torques), where an
+// Eigen block assignment runs scalar with per-column overhead.
 template <class Scalar>
 void copy_block(Scalar* out, Eigen::Index out_ld, const Scalar* in, Eigen::Index in_ld, Eigen::Index rows,
                 Eigen::Index cols) {

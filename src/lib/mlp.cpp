@@ -178,7 +178,16 @@ typename Mlp<Scalar>::ConstMatrixMap Mlp<Scalar>::forward(const ConstMatrixRef& 
   reserve(x.cols());
   batch_ = x.cols();
   input_grad_offset_ = -1;
-  activation(0) = x;
+  // The input is a few rows high (observations, critic inputs), where an
+  // Eigen block assignment runs scalar: copy it as one flat run if it is
+  // contiguous, column by column otherwise.
+  Scalar* in = work_.data() + activation_offsets_[0];
+  const Eigen::Index rows = x.rows();
+  if (x.outerStride() == rows) {
+    std::copy_n(x.data(), rows * batch_, in);
+  } else {
+    for (Eigen::Index j = 0; j < batch_; ++j) std::copy_n(x.data() + j * x.outerStride(), rows, in + j * rows);
+  }
   for (int l = 0; l < num_layers(); ++l) {
     kernels::dense_forward<Scalar>(activation(l + 1), weight(l), activation(l), bias(l), l + 1 < num_layers());
   }
