@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <span>
 #include <vector>
 
 #include "qshape/actor_critic.hpp"
@@ -64,6 +65,13 @@ Mlp<float> constant_embedding_q_net() {
   net.weight(0).setZero();
   net.bias(0) = net.bias(0).cwiseAbs().array() + 0.1f;
   return net;
+}
+
+// A replay buffer column of `size` rows of `dim` floats (slot-major) as a
+// (dim x size) matrix, one stored transition per column.
+Eigen::MatrixXf columns_of(std::span<const float> rows, Eigen::Index size, Eigen::Index dim) {
+  return Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(rows.data(), size, dim)
+      .transpose();
 }
 
 Minibatch acrobot_minibatch(Eigen::Index b, std::uint64_t seed) {
@@ -219,10 +227,8 @@ TEST(DqnShaping, BufferCachesThePotentialsOfEveryStoredTransition) {
   ASSERT_GT(run.curves.episodes.size(), 2u) << "the test needs resets inside the buffer";
   ShapingPotential fresh(source, z, task_by_name("acrobot-restricted"));
   const auto size = static_cast<Eigen::Index>(buffer.size());
-  Eigen::MatrixXf obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-      buffer.obs().data(), size, 6).transpose();
-  Eigen::MatrixXf next_obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-      buffer.next_obs().data(), size, 6).transpose();
+  Eigen::MatrixXf obs = columns_of(buffer.obs(), size, 6);
+  Eigen::MatrixXf next_obs = columns_of(buffer.next_obs(), size, 6);
   Eigen::VectorXf phi(size), phi_next(size);
   fresh.evaluate(obs, Eigen::MatrixXf(0, size), phi);
   fresh.evaluate(next_obs, Eigen::MatrixXf(0, size), phi_next);
@@ -230,6 +236,45 @@ TEST(DqnShaping, BufferCachesThePotentialsOfEveryStoredTransition) {
     ASSERT_EQ(buffer.phi()[i], phi(i)) << "slot " << i;
     ASSERT_EQ(buffer.phi_next()[i], phi_next(i)) << "slot " << i;
   }
+}
+
+// The same when a collection phase (train_freq 4 x 3 envs) is longer than
+// the buffer (5 slots): the potentials are then written step by step.
+TEST(DqnShaping, PotentialsStayRightWhenAPhaseOutgrowsTheBuffer) {
+  RandomStream rng(29);
+  const SourceModel source = in_memory_source("dqn", "acrobot", Mlp<float>({6, 16, 3}, rng));
+  const ZSet z = random_z(source, 30, 6);
+  Transfer transfer;
+  transfer.method = "shaping";
+  transfer.potential.emplace(source, z, task_by_name("acrobot-restricted"));
+  DqnConfig c = tiny_dqn(1500);
+  c.buffer_size = 5;
+  c.batch_size = 4;
+  const DqnRun run = train_dqn(c, task_by_name("acrobot-restricted"), 3, {}, &transfer);
+  const ReplayBuffer& buffer = *run.buffer;
+  ASSERT_EQ(buffer.size(), 5u);
+  ShapingPotential fresh(source, z, task_by_name("acrobot-restricted"));
+  Eigen::MatrixXf obs = columns_of(buffer.obs(), 5, 6);
+  Eigen::MatrixXf next_obs = columns_of(buffer.next_obs(), 5, 6);
+  Eigen::VectorXf phi(5), phi_next(5);
+  fresh.evaluate(obs, Eigen::MatrixXf(0, 5), phi);
+  fresh.evaluate(next_obs, Eigen::MatrixXf(0, 5), phi_next);
+  for (Eigen::Index i = 0; i < 5; ++i) {
+    EXPECT_EQ(buffer.phi()[i], phi(i)) << "slot " << i;
+    EXPECT_EQ(buffer.phi_next()[i], phi_next(i)) << "slot " << i;
+  }
+}
+
+TEST(ReplayPotentials, SetPotentialsChecksTheBufferAndTheSlot) {
+  ReplayBuffer plain(ReplaySpec{.capacity = 4, .obs_dim = 1});
+  expect_error<std::logic_error>([&] { plain.set_potentials(0, 1, 2); }, {"keeps no potentials"});
+  ReplayBuffer cached(ReplaySpec{.capacity = 4, .obs_dim = 1, .potentials = true});
+  const float o[1] = {0.5f};
+  cached.add({.obs = o, .next_obs = o, .phi = 0, .phi_next = 0});
+  cached.set_potentials(0, 1.5f, -2.5f);
+  EXPECT_EQ(cached.phi()[0], 1.5f);
+  EXPECT_EQ(cached.phi_next()[0], -2.5f);
+  expect_error<std::out_of_range>([&] { cached.set_potentials(1, 1, 2); }, {"slot 1 is not filled (size 1)"});
 }
 
 // Acrobot pays -1 per step that does not reach the goal: a raw return is
@@ -353,8 +398,7 @@ TEST(ActorCriticShaping, BufferCachesPhiOfTheAppliedTorqueAndReturnsStayRaw) {
   const ReplayBuffer& buffer = *run.buffer;
   ASSERT_TRUE(buffer.spec().potentials);
   const auto size = static_cast<Eigen::Index>(buffer.size());
-  Eigen::MatrixXf obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-      buffer.obs().data(), size, 3).transpose();
+  Eigen::MatrixXf obs = columns_of(buffer.obs(), size, 3);
   Eigen::MatrixXf torques = Eigen::Map<const Eigen::MatrixXf>(buffer.actions().data(), 1, size);
   ShapingPotential fresh(source, z, task_by_name("pendulum-restricted"));
   Eigen::VectorXf phi(size);

@@ -2,8 +2,9 @@
 // parallel over runs, each run single-threaded and a pure function of its
 // settings and seed, so the results are the same for any number of jobs.
 //
-// Order: all source runs, then each source's Z (sample_z on the source task),
-// then all target runs. A target run of method m in cell c with grid seed k
+// Order: runs start in the grid's order, every source (each followed by its
+// Z, sample_z on the source task) before every target; a target that needs
+// its source waits until that source has finished. A target run of method m in cell c with grid seed k
 // learns from the source of (c, k). Seeds: a source run trains with seed k;
 // Z is sampled with seed stream_key(k, cell, kZSeedDomain); every target run
 // of (c, k) trains with seed k too, so scratch, direct and shaping start from

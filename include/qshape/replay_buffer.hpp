@@ -107,6 +107,12 @@ class ReplayBuffer {
   // Stores batch.n transitions, env 0 first, as n calls of add() would.
   void add_batch(const TransitionBatch& batch);
 
+  // Sets the cached potentials of `slot` (a slot below size()) after the
+  // transition was added: a learner may compute them for a whole collection
+  // phase at once, before it samples. Throws std::logic_error for a buffer
+  // without potentials and std::out_of_range for a slot not yet filled.
+  void set_potentials(std::size_t slot, float phi, float phi_next);
+
   // Fills `out` with batch_size slots drawn uniformly from [0, size()) with
   // replacement, one draw of `rng` per sample in order; reuses out's storage.
   void sample(std::size_t batch_size, RandomStream& rng, Minibatch& out) const;

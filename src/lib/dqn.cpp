@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <stdexcept>
 
 #include "qshape/acrobot.hpp"
@@ -37,25 +38,81 @@ AcrobotBatch<float> make_env(const Task& task, std::size_t n, std::uint64_t seed
   return AcrobotBatch<float>(n, seed, AcrobotParams{}, task.action_space);
 }
 
-// After a step: phi <- Phi of the new current observations, which is
-// phi_next for envs that continue and Phi of the reset observation (one
-// batched call over them) for envs whose episode ended.
-void carry_potentials(ShapingPotential& potential, const EnvColumns<float>& out, std::size_t obs_dim, std::size_t n,
-                      const std::vector<float>& phi_next, std::vector<float>& phi, std::vector<float>& reset_obs,
-                      std::vector<float>& reset_phi) {
-  std::copy(phi_next.begin(), phi_next.end(), phi.begin());
-  std::vector<std::size_t> reset;
-  for (std::size_t i = 0; i < n; ++i)
-    if (out.terminated[i] || out.truncated[i]) reset.push_back(i);
-  if (reset.empty()) return;
-  const std::size_t m = reset.size();
-  reset_obs.resize(obs_dim * m);
-  reset_phi.resize(m);
-  for (std::size_t j = 0; j < m; ++j)
-    for (std::size_t k = 0; k < obs_dim; ++k) reset_obs[k * m + j] = out.obs[k * n + reset[j]];
-  potential.evaluate_feature_major(reset_obs.data(), nullptr, m, reset_phi.data());
-  for (std::size_t j = 0; j < m; ++j) phi[reset[j]] = reset_phi[j];
-}
+// Shaping in DQN: Phi(s) and Phi(s') of the transitions of one collection
+// phase are computed in one batched source forward at the end of the phase,
+// before any sampling, and written into their buffer slots (one call per
+// phase instead of per step: at batch 1 the source forward is mostly call
+// overhead). Phi(s) of a step is Phi(s') of the env's previous step, or Phi
+// of its reset observation after an episode ended. Phi(s') is the potential
+// of the kept final observation at the end of an episode.
+class PhasePotentials {
+ public:
+  // Room for phases of up to `max_steps` steps (more grows the staging area).
+  PhasePotentials(ShapingPotential& potential, std::size_t obs_dim, std::size_t n, std::size_t max_steps,
+                  const std::vector<float>& first_obs)
+      : potential_(potential), obs_dim_(obs_dim), n_(n), carry_(n),
+        next_(static_cast<Eigen::Index>(obs_dim), static_cast<Eigen::Index>(max_steps * n)),
+        reset_obs_(static_cast<Eigen::Index>(obs_dim), static_cast<Eigen::Index>(max_steps * n)) {
+    potential_.evaluate_feature_major(first_obs.data(), nullptr, n, carry_.data());
+  }
+
+  // Steps staged so far.
+  std::size_t steps() const { return slots_.size(); }
+
+  // Records one step: s' of every env (feature-major, next_obs[k * n + i]),
+  // which envs reset and their new observations, and the buffer slot the
+  // step's env 0 went to.
+  void stage(const std::vector<float>& next_obs, const EnvColumns<float>& out, std::size_t first_slot) {
+    const std::size_t step = slots_.size();
+    slots_.push_back(first_slot);
+    const auto cols = static_cast<Eigen::Index>((step + 1) * n_);
+    if (next_.cols() < cols) {  // a longer phase than planned: grow both areas
+      next_.conservativeResize(Eigen::NoChange, 2 * cols);
+      reset_obs_.conservativeResize(Eigen::NoChange, 2 * cols);
+    }
+    for (std::size_t i = 0; i < n_; ++i) {
+      const auto col = static_cast<Eigen::Index>(step * n_ + i);
+      for (std::size_t k = 0; k < obs_dim_; ++k) next_(static_cast<Eigen::Index>(k), col) = next_obs[k * n_ + i];
+      if (!(out.terminated[i] || out.truncated[i])) continue;
+      const auto r = static_cast<Eigen::Index>(resets_.size());
+      resets_.push_back(step * n_ + i);
+      for (std::size_t k = 0; k < obs_dim_; ++k) reset_obs_(static_cast<Eigen::Index>(k), r) = out.obs[k * n_ + i];
+    }
+  }
+
+  // Computes the staged potentials, writes them into `buffer` and starts a new phase.
+  void flush(ReplayBuffer& buffer) {
+    if (slots_.empty()) return;
+    const auto staged = static_cast<Eigen::Index>(slots_.size() * n_);
+    const auto resets = static_cast<Eigen::Index>(resets_.size());
+    phi_next_.resize(staged);
+    potential_.evaluate(next_.leftCols(staged), no_torques_, phi_next_);
+    phi_reset_.resize(resets);
+    if (resets > 0) potential_.evaluate(reset_obs_.leftCols(resets), no_torques_, phi_reset_);
+    std::size_t next_reset = 0;
+    for (std::size_t step = 0; step < slots_.size(); ++step)
+      for (std::size_t i = 0; i < n_; ++i) {
+        const std::size_t col = step * n_ + i;
+        const float phi_next = phi_next_(static_cast<Eigen::Index>(col));
+        buffer.set_potentials((slots_[step] + i) % buffer.capacity(), carry_[i], phi_next);
+        const bool reset = next_reset < resets_.size() && resets_[next_reset] == col;
+        carry_[i] = reset ? phi_reset_(static_cast<Eigen::Index>(next_reset++)) : phi_next;
+      }
+    slots_.clear();
+    resets_.clear();
+  }
+
+ private:
+  ShapingPotential& potential_;
+  std::size_t obs_dim_, n_;
+  std::vector<float> carry_;         // [n] Phi(s) of each env's current observation
+  std::vector<std::size_t> slots_;   // [steps] buffer slot of env 0 of each staged step
+  std::vector<std::size_t> resets_;  // columns (step * n + env) whose episode ended, increasing
+  Eigen::MatrixXf next_;             // [obs_dim x room]: s' of the staged transitions in the first steps * n columns
+  Eigen::MatrixXf reset_obs_;        // [obs_dim x room]: the observations the resets started from
+  Eigen::VectorXf phi_next_, phi_reset_;
+  const Eigen::MatrixXf no_torques_;  // a DQN source reads no action
+};
 
 }  // namespace
 
@@ -251,12 +308,10 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<std::int32_t> actions(n), greedy(n);
-  // Shaping: Phi(s) of the current observations and Phi(s') of the step's
-  // transitions. Phi(s) of the next step is Phi(s') of this one, except for
-  // envs that reset (their new s is the reset observation).
-  std::vector<float> phi(potential ? n : 0), phi_next(phi.size());
-  std::vector<float> reset_obs, reset_phi;
-  if (potential) potential->evaluate_feature_major(obs.data(), nullptr, n, phi.data());
+  // Shaping: the potentials of each phase's transitions, filled in at its end.
+  std::optional<PhasePotentials> potentials;
+  if (potential) potentials.emplace(*potential, obs_dim, n, static_cast<std::size_t>(c.train_freq), obs);
+  const std::vector<float> no_potential(potential ? n : 0, 0.0f);  // placeholders until the phase ends
   std::deque<double> recent;  // last 100 training returns
   Minibatch minibatch;
 
@@ -303,7 +358,9 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
         recent.push_back(env.out.final_return[i]);
         if (recent.size() > 100) recent.pop_front();
       }
-      if (potential) potential->evaluate_feature_major(next_obs.data(), nullptr, n, phi_next.data());
+      // A phase longer than the buffer would overwrite its own staged slots.
+      if (potentials && (potentials->steps() + 1) * n > buffer.capacity()) potentials->flush(buffer);
+      const std::size_t first_slot = buffer.position();
       buffer.add_batch({.n = n,
                         .obs = obs,
                         .next_obs = next_obs,
@@ -311,10 +368,10 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
                         .rewards = {env.out.reward.data(), n},
                         .terminated = {env.out.terminated.data(), n},
                         .truncated = {env.out.truncated.data(), n},
-                        .phi = phi,
-                        .phi_next = phi_next});
+                        .phi = no_potential,
+                        .phi_next = no_potential});
+      if (potentials) potentials->stage(next_obs, env.out, first_slot);
       std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
-      if (potential) carry_potentials(*potential, env.out, obs_dim, n, phi_next, phi, reset_obs, reset_phi);
 
       // SB3 _on_step: target update and exploration schedule.
       if (++n_calls % target_every == 0) agent.update_target();
@@ -327,6 +384,7 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
         next_eval += c.eval_freq;
       }
     }
+    if (potentials) potentials->flush(buffer);  // the phase's potentials, before any sampling
     // SB3 train(): after learning_starts.
     if (num_timesteps > c.learning_starts) {
       const std::int64_t steps = c.gradient_steps >= 0 ? c.gradient_steps : collected * c.n_envs;

@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -116,12 +117,16 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
   if (jobs < 1) throw std::invalid_argument("jobs must be at least 1, got " + std::to_string(jobs));
   const auto start = Clock::now();
   std::vector<RunOutcome> outcomes(grid.runs.size());
-  std::mutex report_lock;
+  std::mutex report_lock;             // guards done, failed, finished and the progress callback
+  std::condition_variable run_finished;
+  std::vector<char> finished(grid.runs.size(), 0);
   std::size_t done = 0, failed = 0;
 
   const auto finish = [&](std::size_t index, RunOutcome& out, Clock::time_point began) {
     out.wall_time = seconds_between(began, Clock::now());
     std::lock_guard lock(report_lock);
+    finished[index] = 1;
+    run_finished.notify_all();
     ++done;
     if (out.status != RunOutcome::Status::Complete) ++failed;
     if (progress)
@@ -136,6 +141,10 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
       if (run.role == RunRole::Source) {
         run_source(grid, run, out);
       } else {
+        if (run.method != "scratch") {  // wait for the source (scratch needs nothing of it)
+          std::unique_lock lock(report_lock);
+          run_finished.wait(lock, [&] { return finished[run.source_run] != 0; });
+        }
         const RunOutcome& src = outcomes[run.source_run];
         if (src.status != RunOutcome::Status::Complete && run.method != "scratch") {
           out.status = RunOutcome::Status::Skipped;
@@ -153,26 +162,23 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
     finish(index, out, began);
   };
 
-  // One phase: the runs of `role`, pulled by `jobs` workers from a shared counter.
-  const auto run_phase = [&](RunRole role) {
-    std::vector<std::size_t> indices;
-    for (std::size_t i = 0; i < grid.runs.size(); ++i)
-      if (grid.runs[i].role == role) indices.push_back(i);
-    std::atomic<std::size_t> next{0};
-    const auto worker = [&] {
-      const int saved = omp_get_max_threads();
-      omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
-      for (std::size_t k = next++; k < indices.size(); k = next++) execute(indices[k]);
-      omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
-    };
-    const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), indices.size());
-    std::vector<std::thread> threads;
-    for (std::size_t w = 1; w < workers; ++w) threads.emplace_back(worker);
-    if (workers > 0) worker();
-    for (auto& t : threads) t.join();
+  // Workers pull runs in the grid's order (every source before every
+  // target) from a shared counter; a target waits for its source only if
+  // that source is still running, so no worker idles at a phase boundary.
+  // Results do not depend on the order: each run is a pure function of its
+  // settings, seed and source.
+  std::atomic<std::size_t> next{0};
+  const auto worker = [&] {
+    const int saved = omp_get_max_threads();
+    omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
+    for (std::size_t k = next++; k < grid.runs.size(); k = next++) execute(k);
+    omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
   };
-  run_phase(RunRole::Source);
-  run_phase(RunRole::Target);
+  const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), grid.runs.size());
+  std::vector<std::thread> threads;
+  for (std::size_t w = 1; w < workers; ++w) threads.emplace_back(worker);
+  if (workers > 0) worker();
+  for (auto& t : threads) t.join();
   return outcomes;
 }
 

@@ -195,6 +195,15 @@ void ReplayBuffer::add_batch(const TransitionBatch& batch) {
   }
 }
 
+void ReplayBuffer::set_potentials(std::size_t slot, float phi, float phi_next) {
+  if (!spec_.potentials) throw std::logic_error("set_potentials: this replay buffer keeps no potentials");
+  if (slot >= size_)
+    throw std::out_of_range("set_potentials: slot " + std::to_string(slot) + " is not filled (size " +
+                            std::to_string(size_) + ")");
+  phi_[slot] = phi;
+  phi_next_[slot] = phi_next;
+}
+
 void ReplayBuffer::sample(std::size_t batch_size, RandomStream& rng, Minibatch& out) const {
   if (batch_size == 0) throw std::invalid_argument("replay buffer sample: batch_size must be at least 1, got 0");
   if (size_ == 0)

@@ -68,16 +68,29 @@ TrainBenchResult time_both(const std::string& name, int repetitions,
   TrainBenchResult r;
   r.name = name;
   std::vector<double> plain, shaped;
-  for (int k = 0; k < repetitions; ++k) {
-    double t0 = thread_cpu_seconds();
+  // The two arms take turns, and which one goes first alternates, so that a
+  // drift of the machine's speed does not favour either.
+  const auto time_plain = [&] {
+    const double t0 = thread_cpu_seconds();
     const TrainCurves a = train(nullptr);
     plain.push_back(thread_cpu_seconds() - t0);
-    Transfer transfer = shaping();
-    t0 = thread_cpu_seconds();
-    const TrainCurves b = train(&transfer);
-    shaped.push_back(thread_cpu_seconds() - t0);
     r.steps = a.steps;
     r.updates = a.updates;
+  };
+  const auto time_shaped = [&] {
+    Transfer transfer = shaping();
+    const double t0 = thread_cpu_seconds();
+    train(&transfer);
+    shaped.push_back(thread_cpu_seconds() - t0);
+  };
+  for (int k = 0; k < repetitions; ++k) {
+    if (k % 2 == 0) {
+      time_plain();
+      time_shaped();
+    } else {
+      time_shaped();
+      time_plain();
+    }
   }
   r.plain_seconds = median(plain);
   r.shaped_seconds = median(shaped);
@@ -118,7 +131,7 @@ TrainBenchResult actor_critic_case(const std::string& algo, const std::string& p
 std::vector<TrainBenchResult> run_train_bench(int repetitions) {
   return {
       dqn_case("zoo", 4000, 0, repetitions),
-      dqn_case("paper", 21000, 1000, repetitions),
+      dqn_case("paper", 101000, 1000, repetitions),
       actor_critic_case("td3", "paper", 1200, repetitions),
       actor_critic_case("ddpg", "paper", 1200, repetitions),
       actor_critic_case("td3", "rltools", 4000, repetitions),
