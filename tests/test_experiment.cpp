@@ -6,6 +6,7 @@
 // start from the same networks; a bad grid fails before anything runs; and
 // `qshape report` reads the file.
 #include "qshape/experiment.hpp"
+#include "qshape/experiment_checkpoint.hpp"
 #include "qshape/report.hpp"
 
 #include <gtest/gtest.h>
@@ -27,6 +28,7 @@ namespace qshape {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::expect_error;
 using testing::python_with_h5py;
 using testing::run_command;
 using testing::shell_quote;
@@ -81,9 +83,10 @@ class ExperimentTest : public ::testing::Test {
     if (grid_ != nullptr) return;
     grid_ = new GridConfig(load_grid_config(*dir_ / "tiny.toml"));
     progress_ = new std::vector<ExperimentProgress>;
+    // With checkpoints, which check_resume_in_process() resumes from.
     outcomes_ = new std::vector<RunOutcome>(run_experiment(*grid_, 1, [](const ExperimentProgress& p) {
       progress_->push_back(p);
-    }));
+    }, *dir_ / "ckpt"));
     write_experiment_results((*dir_ / "jobs1.h5").string(), *grid_, *outcomes_);
     cli_ = new testing::CommandResult(run_command(cli(*dir_, "experiment tiny.toml --out jobs2.h5 --jobs 2 --quiet")));
   }
@@ -95,6 +98,8 @@ class ExperimentTest : public ::testing::Test {
   void check_documented_layout();
   void check_report();
   void check_flop_limit();
+  void check_resume_in_process();
+  void check_resume_after_kill();
   static void TearDownTestSuite() {
     std::error_code ignored;
     fs::remove_all(*dir_, ignored);
@@ -226,16 +231,12 @@ void ExperimentTest::check_two_jobs_give_the_outcomes_of_one() {
   }
 }
 
-// Every dataset and attribute of the two files, compared with h5py: equal
-// except the wall times (the only non-deterministic values).
-void ExperimentTest::check_two_jobs_write_the_same_file() {
-  const std::string python = python_with_h5py();
-  if (python.empty()) {
-    std::printf("(skipped: no Python with h5py)\n");
-    return;
-  }
-  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
-  const fs::path script = *dir_ / "compare.py";
+// Every dataset and attribute of two results files of the tiny grid,
+// compared with h5py: equal except the wall times (the only
+// non-deterministic values) and how the grid was run (jobs). Call only when
+// python_with_h5py() is not empty.
+testing::CommandResult compare_results_files(const fs::path& dir, const fs::path& a, const fs::path& b) {
+  const fs::path script = dir / "compare.py";
   std::ofstream(script) << R"PY(
 import sys
 import h5py, numpy as np
@@ -255,7 +256,7 @@ for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
     assert sorted(oa.attrs) == sorted(ob.attrs), name
     for k in oa.attrs:
-        if k in ("wall_time", "grid_wall_time", "jobs"):  # timings, and how the grid was run
+        if k in ("wall_time", "grid_wall_time", "jobs", "resumed_runs"):  # timings, how the grid was run
             continue
         va, vb = oa.attrs[k], ob.attrs[k]
         assert np.array_equal(va, vb), f"{name} attr {k}: {va!r} != {vb!r}"
@@ -272,9 +273,17 @@ for name in [""] + sorted(ia):
 assert curves >= 20 * 6 and summaries > 0, (curves, summaries)
 print("OK", datasets, "datasets", curves, "curves", summaries, "summary", attrs, "attributes")
 )PY";
-  const auto r = run_command(python + " " + shell_quote(script.string()) + " " +
-                             shell_quote((*dir_ / "jobs1.h5").string()) + " " +
-                             shell_quote((*dir_ / "jobs2.h5").string()));
+  return run_command(python_with_h5py() + " " + shell_quote(script.string()) + " " + shell_quote(a.string()) + " " +
+                     shell_quote(b.string()));
+}
+
+void ExperimentTest::check_two_jobs_write_the_same_file() {
+  if (python_with_h5py().empty()) {
+    std::printf("(skipped: no Python with h5py)\n");
+    return;
+  }
+  ASSERT_EQ(cli_->exit_code, 0) << cli_->output;
+  const auto r = compare_results_files(*dir_, *dir_ / "jobs1.h5", *dir_ / "jobs2.h5");
   EXPECT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("OK"), std::string::npos) << r.output;
 }
@@ -417,6 +426,128 @@ void ExperimentTest::check_flop_limit() {
   EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (100.0e9 * 2));
 }
 
+// Outcomes equal run by run: status, curves, model hashes, and for sources
+// the networks' parameters and Z.
+void expect_same_outcomes(const GridConfig& grid, const std::vector<RunOutcome>& got,
+                          const std::vector<RunOutcome>& want) {
+  ASSERT_EQ(got.size(), want.size());
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    const std::string id = grid.runs[i].id;
+    const RunOutcome& g = got[i];
+    const RunOutcome& w = want[i];
+    EXPECT_EQ(g.status, w.status) << id;
+    EXPECT_EQ(g.model_hash, w.model_hash) << id;
+    EXPECT_EQ(g.config_toml, w.config_toml) << id;
+    EXPECT_EQ(g.curves.steps, w.curves.steps) << id;
+    EXPECT_EQ(g.curves.updates, w.curves.updates) << id;
+    ASSERT_EQ(g.curves.episodes.size(), w.curves.episodes.size()) << id;
+    for (std::size_t e = 0; e < g.curves.episodes.size(); ++e)
+      EXPECT_EQ(g.curves.episodes[e].episode_return, w.curves.episodes[e].episode_return) << id << " episode " << e;
+    ASSERT_EQ(g.curves.evals.size(), w.curves.evals.size()) << id;
+    for (std::size_t v = 0; v < g.curves.evals.size(); ++v)
+      EXPECT_EQ(g.curves.evals[v].returns, w.curves.evals[v].returns) << id;
+    ASSERT_EQ(g.networks.size(), w.networks.size()) << id;
+    for (std::size_t n = 0; n < g.networks.size(); ++n) {
+      EXPECT_EQ(g.networks[n].first, w.networks[n].first) << id;
+      EXPECT_EQ(g.networks[n].second.parameters(), w.networks[n].second.parameters()) << id;
+    }
+    ASSERT_EQ(g.z.has_value(), w.z.has_value()) << id;
+    if (g.z) {
+      EXPECT_EQ(g.z->embeddings, w.z->embeddings) << id;
+      EXPECT_EQ(g.z->values, w.z->values) << id;
+      EXPECT_EQ(g.z->model_hash, w.z->model_hash) << id;
+      ASSERT_TRUE(g.z_rollout && w.z_rollout) << id;
+      EXPECT_EQ(g.z_rollout->pair_episode, w.z_rollout->pair_episode) << id;
+      EXPECT_EQ(g.z_rollout->mean_return(), w.z_rollout->mean_return()) << id;
+    }
+  }
+}
+
+// A grid stopped part-way resumes from its checkpoints: the grid ran with
+// a checkpoint directory (run_grid), some of its files are removed as if the grid had
+// stopped before those runs (one source, whose targets then need its
+// reloaded networks and Z, and every target of another cell's seed), a
+// half-written temporary is left behind; run again, exactly the kept runs are
+// loaded, the rest run, and the outcomes and the results file equal the
+// uninterrupted grid's. A checkpoint of an edited grid file is refused.
+void ExperimentTest::check_resume_in_process() {
+  const fs::path ckpt = *dir_ / "ckpt";
+  for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
+    EXPECT_FALSE((*outcomes_)[i].resumed);
+    EXPECT_TRUE(fs::exists(ckpt / ("run_" + std::to_string(i) + ".h5"))) << i;
+    EXPECT_EQ(fs::exists(ckpt / ("run_" + std::to_string(i) + ".z.h5")), grid_->runs[i].role == RunRole::Source) << i;
+  }
+  std::vector<bool> keep(grid_->runs.size(), true);
+  const std::size_t lost_source = run_index(0, "source", 1);
+  keep[lost_source] = false;
+  for (const char* m : {"scratch", "direct", "shaping", "direct+shaping"}) keep[run_index(1, m, 0)] = false;
+  for (std::size_t i = 0; i < keep.size(); ++i)
+    if (!keep[i]) fs::remove(ckpt / ("run_" + std::to_string(i) + ".h5"));
+  std::ofstream(ckpt / ("run_" + std::to_string(lost_source) + ".h5.tmp.12345")) << "half a file";
+
+  std::vector<std::string> reported;
+  const auto resumed = run_experiment(*grid_, 2, [&](const ExperimentProgress& p) {
+    reported.push_back(p.last->id + (p.last_outcome->resumed ? " resumed" : " ran"));
+  }, ckpt);
+  expect_same_outcomes(*grid_, resumed, *outcomes_);
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < keep.size(); ++i) {
+    EXPECT_EQ(resumed[i].resumed, keep[i]) << grid_->runs[i].id;
+    kept += keep[i];
+  }
+  ASSERT_EQ(reported.size(), grid_->runs.size());
+  for (std::size_t k = 0; k < reported.size(); ++k)  // loaded runs are reported first
+    EXPECT_EQ(reported[k].ends_with(" resumed"), k < kept) << reported[k];
+  write_experiment_results((*dir_ / "resumed.h5").string(), *grid_, resumed);
+  if (!python_with_h5py().empty()) {
+    const auto r = compare_results_files(*dir_, *dir_ / "jobs1.h5", *dir_ / "resumed.h5");
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+  }
+  const h5::File file = h5::File::open(*dir_ / "resumed.h5");
+  EXPECT_EQ(file.root().attr_int("resumed_runs"), static_cast<std::int64_t>(kept));
+  EXPECT_EQ(compute_flop_limit((*dir_ / "resumed.h5").string(), 100.0).resumed_runs, static_cast<std::int64_t>(kept));
+
+  GridConfig edited = parse_grid_config(grid_->text + "# edited\n", "edited.toml");
+  expect_error<std::runtime_error>([&] { run_experiment(edited, 1, {}, ckpt); }, {"ckpt/run_", "another grid", "grid_hash"});
+
+  std::ofstream(ckpt / "notes.txt") << "a file of the user's";
+  remove_run_checkpoints(ckpt);
+  std::vector<std::string> left;
+  for (const auto& e : fs::directory_iterator(ckpt)) left.push_back(e.path().filename().string());
+  EXPECT_EQ(left, std::vector<std::string>{"notes.txt"});  // ours removed, the user's kept
+  fs::remove(ckpt / "notes.txt");
+  remove_run_checkpoints(ckpt);
+  EXPECT_FALSE(fs::exists(ckpt));
+}
+
+// The CLI killed (SIGKILL) after its first checkpoint, then run again with
+// the same command, writes the file an uninterrupted run writes, says how
+// many runs came from checkpoints and removes them once every run is done.
+void ExperimentTest::check_resume_after_kill() {
+  const std::string command = cli(*dir_, "experiment tiny.toml --out killed.h5 --jobs 1 --quiet");
+  const fs::path ckpt = *dir_ / "killed.h5.runs";
+  const auto r = run_command(command + " & pid=$!; "
+                             "while [ ! -e " + shell_quote(ckpt.string()) + "/run_0.h5 ]; do "
+                             "kill -0 $pid 2>/dev/null || break; sleep 0.01; done; "
+                             "kill -9 $pid; wait $pid; echo exit=$?");
+  ASSERT_NE(r.output.find("exit=137"), std::string::npos) << "killed before it finished: " << r.output;
+  ASSERT_FALSE(fs::exists(*dir_ / "killed.h5"));
+  ASSERT_TRUE(fs::exists(ckpt / "run_0.h5"));
+  const auto again = run_command(command);
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  std::size_t from = 0;
+  const auto at = again.output.find(" from checkpoints)");
+  ASSERT_NE(at, std::string::npos) << again.output;
+  from = std::stoul(again.output.substr(again.output.rfind('(', at) + 1));
+  EXPECT_GE(from, 1u) << again.output;
+  EXPECT_LT(from, grid_->runs.size()) << again.output;
+  EXPECT_FALSE(fs::exists(ckpt));
+  if (!python_with_h5py().empty()) {
+    const auto same = compare_results_files(*dir_, *dir_ / "jobs2.h5", *dir_ / "killed.h5");
+    EXPECT_EQ(same.exit_code, 0) << same.output;
+  }
+}
+
 // One test for everything that needs the grid's results, so that the grid
 // runs once (ctest runs every test in a process of its own).
 TEST_F(ExperimentTest, TinyGridEndToEnd) {
@@ -448,6 +579,14 @@ TEST_F(ExperimentTest, TinyGridEndToEnd) {
   {
     SCOPED_TRACE("FLOP limit");
     check_flop_limit();
+  }
+  {
+    SCOPED_TRACE("resume from checkpoints");
+    check_resume_in_process();
+  }
+  {
+    SCOPED_TRACE("resume after kill -9");
+    check_resume_after_kill();
   }
 }
 

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <optional>
 #include <string>
@@ -34,6 +35,7 @@ struct RunOutcome {
   enum class Status { Pending, Complete, Failed, Skipped };
   Status status = Status::Pending;
   std::string message;   // why it failed or was skipped
+  bool resumed = false;  // loaded from a checkpoint (experiment_checkpoint.hpp), not run now
   TrainCurves curves;    // raw returns
   double wall_time = 0;  // seconds, the whole run (Z sampling included for sources)
   std::string model_hash;   // network_hash of the run's embedding network (q_network or critic_0)
@@ -64,7 +66,12 @@ using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
 // Skipped (except scratch, which needs no source); the others go on.
 // Returns one outcome per grid.runs entry, in order. `progress` is called
 // after every run, from the worker that ran it, under a lock.
-std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {});
+//
+// With a `checkpoint_dir` (created if missing), every run that completes is
+// saved there at once, and runs already saved there are loaded instead of
+// run (experiment_checkpoint.hpp), reported through `progress` first.
+std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {},
+                                       const std::filesystem::path& checkpoint_dir = {});
 
 // Writes results.h5 atomically (layout: docs/results_layout.md): the grid
 // text, every run with its curves and attributes, each source's networks and

@@ -58,9 +58,11 @@ class Handle {
   hid_t get() const { return id_; }
   // True if an identifier is held.
   explicit operator bool() const { return id_ >= 0; }
-  // Closes the identifier now (errors on an already-invalid id are ignored).
+  // Closes the identifier now. An id that is no longer valid (a group of a
+  // file AtomicFileWriter::commit() closed) is left alone: closing it would
+  // push an error onto HDF5's stack, which a worker thread then leaks.
   void reset() {
-    if (id_ >= 0) Close(id_);
+    if (id_ >= 0 && H5Iis_valid(id_) > 0) Close(id_);
     id_ = H5I_INVALID_HID;
   }
   // Gives up ownership: returns the identifier, which the caller must close.

@@ -150,6 +150,7 @@ struct ComputeReport {
   double gemm_gflops = 0;     // single-thread GEMM rate the limit is computed with
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
   double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
+  std::int64_t resumed_runs = 0;  // runs loaded from checkpoints, not timed in wall_time
   // The FLOP limit: update_flops / (gemm_gflops * jobs), in seconds.
   double limit_seconds() const { return update_flops / (gemm_gflops * 1e9 * static_cast<double>(jobs)); }
 };

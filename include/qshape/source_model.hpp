@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "qshape/mlp.hpp"
@@ -30,6 +31,8 @@ namespace qshape {
 // as (out x in) ... ). Identifies which model produced a Z file; it is not
 // cryptographic. docs/hdf5_layout.md shows how to recompute it with numpy.
 std::string network_hash(const Mlp<float>& net);
+// The same hash over the bytes of a text ("fnv1a64:" + 16 hex digits).
+std::string text_hash(std::string_view text);
 
 // A trained source agent read from a run file.
 struct SourceModel {

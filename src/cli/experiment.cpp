@@ -1,10 +1,11 @@
-// qshape experiment GRID.toml --out results.h5 [--jobs N]
+// qshape experiment GRID.toml --out results.h5 [--jobs N] [--checkpoints DIR]
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 
 #include "commands.hpp"
 #include "qshape/experiment.hpp"
+#include "qshape/experiment_checkpoint.hpp"
 
 namespace qshape::cli {
 
@@ -13,6 +14,7 @@ namespace {
 struct ExperimentOptions {
   std::string grid;
   std::string out;
+  std::string checkpoints;  // default: <out>.runs
   int jobs = 1;
   bool quiet = false;
 };
@@ -25,9 +27,9 @@ void print_progress(const ExperimentProgress& p) {
     char text[64];
     std::snprintf(text, sizeof text, "final return %.1f", o.curves.evals.back().mean());
     latest = text;
-  } else if (!o.message.empty()) {
-    latest += ": " + o.message;
   }
+  if (o.resumed) latest += " (from the checkpoint)";
+  if (!o.message.empty()) latest += ": " + o.message;
   std::fprintf(stderr, "[%zu/%zu] %s (%.1f s): %s  |  %zu failed, elapsed %.0f s, ETA %.0f s\n", p.done, p.total,
                p.last->id.c_str(), o.wall_time, latest.c_str(), p.failed, p.elapsed_seconds, eta);
 }
@@ -35,16 +37,25 @@ void print_progress(const ExperimentProgress& p) {
 void run(const ExperimentOptions& o) {
   const GridConfig grid = load_grid_config(o.grid);
   check_output_path("--out", o.out);  // before hours of work, not after
-  std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs\n", grid.name.c_str(),
-               grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs);
+  const std::filesystem::path checkpoints =
+      o.checkpoints.empty() ? default_checkpoint_dir(o.out) : std::filesystem::path(o.checkpoints);
+  std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs; checkpoints in %s\n",
+               grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs,
+               checkpoints.c_str());
   const auto start = std::chrono::steady_clock::now();
-  const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress);
+  const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress, checkpoints);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   write_experiment_results(o.out, grid, outcomes, wall, o.jobs);
-  std::size_t bad = 0;
-  for (const auto& outcome : outcomes) bad += outcome.status != RunOutcome::Status::Complete;
-  std::printf("%s: %zu runs in %.1f s with %d jobs, %zu complete, %zu failed or skipped\n", o.out.c_str(),
-              outcomes.size(), wall, o.jobs, outcomes.size() - bad, bad);
+  std::size_t bad = 0, resumed = 0;
+  for (const auto& outcome : outcomes) {
+    bad += outcome.status != RunOutcome::Status::Complete;
+    resumed += outcome.resumed;
+  }
+  std::printf("%s: %zu runs in %.1f s with %d jobs (%zu from checkpoints), %zu complete, %zu failed or skipped\n",
+              o.out.c_str(), outcomes.size(), wall, o.jobs, resumed, outcomes.size() - bad, bad);
+  // results.h5 now holds everything the checkpoints held; they are kept only
+  // while some run is still to be done (running the grid again redoes those).
+  if (bad == 0) remove_run_checkpoints(checkpoints);
   if (bad > 0) {
     for (std::size_t i = 0; i < outcomes.size(); ++i)
       if (outcomes[i].status != RunOutcome::Status::Complete)
@@ -66,6 +77,9 @@ void add_experiment_command(CLI::App& app) {
   cmd->add_option("--jobs", o->jobs, "runs in parallel (each single-threaded; results do not depend on it)")
       ->check(CLI::Range(1, 1024))
       ->capture_default_str();
+  cmd->add_option("--checkpoints", o->checkpoints,
+                  "directory where each finished run is saved at once; a stopped grid run again with it resumes "
+                  "(default: <out>.runs, removed once every run is complete)");
   cmd->add_flag("--quiet", o->quiet, "no progress lines");
   cmd->callback([o] { run(*o); });
 }

@@ -11,6 +11,7 @@
 
 #include "qshape/actor_critic.hpp"
 #include "qshape/dqn.hpp"
+#include "qshape/experiment_checkpoint.hpp"
 #include "qshape/transfer.hpp"
 
 namespace qshape {
@@ -113,7 +114,8 @@ std::string status_name(RunOutcome::Status status) {
   return "unknown";
 }
 
-std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress) {
+std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress,
+                                       const std::filesystem::path& checkpoint_dir) {
   if (jobs < 1) throw std::invalid_argument("jobs must be at least 1, got " + std::to_string(jobs));
   const auto start = Clock::now();
   std::vector<RunOutcome> outcomes(grid.runs.size());
@@ -122,8 +124,32 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
   std::vector<char> finished(grid.runs.size(), 0);
   std::size_t done = 0, failed = 0;
 
+  const bool checkpoints = !checkpoint_dir.empty();
+  if (checkpoints) {
+    std::filesystem::create_directories(checkpoint_dir);
+    auto saved = load_run_checkpoints(checkpoint_dir, grid);
+    for (std::size_t i = 0; i < saved.size(); ++i) {
+      if (!saved[i]) continue;
+      outcomes[i] = std::move(*saved[i]);
+      finished[i] = 1;
+      ++done;
+      if (progress)
+        progress({done, grid.runs.size(), failed, seconds_between(start, Clock::now()), &grid.runs[i], &outcomes[i]});
+    }
+  }
+
   const auto finish = [&](std::size_t index, RunOutcome& out, Clock::time_point began) {
     out.wall_time = seconds_between(began, Clock::now());
+    // Saved before it counts as finished: a grid stopped after this line has it on disk.
+    if (checkpoints && out.status == RunOutcome::Status::Complete) {
+      try {
+        save_run_checkpoint(checkpoint_dir, grid, index, out);
+      } catch (const std::exception& e) {
+        // The run itself is fine and stays in memory for the results file;
+        // only resuming it would need it run again.
+        out.message = std::string("checkpoint not saved: ") + e.what();
+      }
+    }
     std::lock_guard lock(report_lock);
     finished[index] = 1;
     run_finished.notify_all();
@@ -171,7 +197,8 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
   const auto worker = [&] {
     const int saved = omp_get_max_threads();
     omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
-    for (std::size_t k = next++; k < grid.runs.size(); k = next++) execute(k);
+    for (std::size_t k = next++; k < grid.runs.size(); k = next++)
+      if (!finished[k]) execute(k);  // (only loaded checkpoints are finished before the workers start)
     omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
   };
   const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), grid.runs.size());

@@ -70,6 +70,9 @@ void write_experiment_results(const std::string& path, const GridConfig& grid, c
   write_results_header(root, grid.name, grid.text);
   root.set_attr_double("grid_wall_time", wall_time);
   root.set_attr_int("jobs", jobs);
+  std::int64_t resumed = 0;
+  for (const auto& out : outcomes) resumed += out.resumed;
+  root.set_attr_int("resumed_runs", resumed);  // loaded from checkpoints: not part of grid_wall_time
   const auto runs = root.create_group("runs");
   for (std::size_t i = 0; i < grid.runs.size(); ++i) write_run(runs.create_group(std::to_string(i)), grid, grid.runs[i], outcomes[i]);
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {

@@ -18,7 +18,8 @@ namespace {
 
 // Switches off HDF5's automatic error-stack printing, once per process.
 void silence_hdf5_errors() {
-  static const bool silenced = [] { return H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr) >= 0; }();
+  // Per thread: a thread-safe HDF5 build keeps one error stack per thread.
+  thread_local const bool silenced = [] { return H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr) >= 0; }();
   (void)silenced;
 }
 

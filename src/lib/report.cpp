@@ -487,6 +487,7 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops) {
   compute.gemm_gflops = gemm_gflops;
   if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
   if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
+  if (root.has_attr("resumed_runs")) compute.resumed_runs = root.attr_int("resumed_runs");
   const auto runs = root.open_group("runs");
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
     const auto run = runs.open_group(std::to_string(i));
@@ -520,6 +521,10 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
                 static_cast<long long>(c.jobs), c.limit_seconds(), c.wall_time,
                 c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
   out << line;
+  if (c.resumed_runs > 0)
+    out << "  (" << c.resumed_runs
+        << " runs were loaded from checkpoints, so the wall time covers only the others: the ratio understates "
+           "the grid's cost)\n";
 }
 
 }  // namespace qshape

@@ -21,6 +21,12 @@ void fnv1a(std::uint64_t& h, const void* data, std::size_t bytes) {
   }
 }
 
+std::string hash_text(std::uint64_t h) {
+  char text[32];
+  std::snprintf(text, sizeof text, "fnv1a64:%016llx", static_cast<unsigned long long>(h));
+  return text;
+}
+
 std::string shape_text(const Eigen::Ref<const Eigen::MatrixXf>& m) {
   return std::to_string(m.rows()) + " x " + std::to_string(m.cols());
 }
@@ -36,9 +42,13 @@ std::string network_hash(const Mlp<float>& net) {
   }
   const auto params = net.parameters();
   fnv1a(h, params.data(), static_cast<std::size_t>(params.size()) * sizeof(float));
-  char text[32];
-  std::snprintf(text, sizeof text, "fnv1a64:%016llx", static_cast<unsigned long long>(h));
-  return text;
+  return hash_text(h);
+}
+
+std::string text_hash(std::string_view text) {
+  std::uint64_t h = kFnvOffset;
+  fnv1a(h, text.data(), text.size());
+  return hash_text(h);
 }
 
 SourceModel SourceModel::load(const std::string& run_path) {

@@ -333,6 +333,7 @@ void write_z_file(const std::string& path, const ZSet& z, const ZRollout& r) {
     g.set_attr_int("id", e.id);
     g.set_attr_int("total_steps", e.steps());
     g.set_attr_int("seed", static_cast<std::int64_t>(r.seed));
+    g.set_attr_double("episode_return", e.episode_return);
     g.write<float>("observations", e.observations, t + 1, od);
     if (r.discrete)
       g.write<std::int64_t>("actions", e.actions);
@@ -429,7 +430,10 @@ ZFile read_z_file(const std::string& path) {
     if (e.terminations.size() != t || e.truncations.size() != t)
       throw std::runtime_error(g.describe() + ": terminations and truncations must have " + std::to_string(t) +
                                " entries");
-    e.episode_return = std::accumulate(e.rewards.begin(), e.rewards.end(), 0.0);
+    // As the environment accumulated it (in float32); files without the
+    // attribute get the sum of the rewards, which can differ in the last digits.
+    e.episode_return = g.has_attr("episode_return") ? g.attr_double("episode_return")
+                                                    : std::accumulate(e.rewards.begin(), e.rewards.end(), 0.0);
     r.episodes.push_back(std::move(e));
   }
   r.pair_episode.resize(size);
