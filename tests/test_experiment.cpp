@@ -254,9 +254,11 @@ assert sorted(ia) == sorted(ib), set(ia) ^ set(ib)
 datasets = curves = summaries = attrs = 0
 for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
-    assert sorted(oa.attrs) == sorted(ob.attrs), name
+    # Timings and how the grid was run (gemm_gflops only where the CLI measured it).
+    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops"}
+    assert sorted(set(oa.attrs) - how) == sorted(set(ob.attrs) - how), name
     for k in oa.attrs:
-        if k in ("wall_time", "grid_wall_time", "jobs", "resumed_runs"):  # timings, how the grid was run
+        if k in how:
             continue
         va, vb = oa.attrs[k], ob.attrs[k]
         assert np.array_equal(va, vb), f"{name} attr {k}: {va!r} != {vb!r}"
@@ -423,7 +425,17 @@ void ExperimentTest::check_flop_limit() {
   EXPECT_DOUBLE_EQ(c.update_flops, expected);
   EXPECT_EQ(c.jobs, 2);
   EXPECT_GT(c.wall_time, 0.0);
-  EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (100.0e9 * 2));
+  // The CLI measured the GEMM rate as the grid ran; the limit uses it.
+  const double measured = h5::File::open(*dir_ / "jobs2.h5").root().attr_double("gemm_gflops");
+  EXPECT_GT(measured, 0.0);
+  EXPECT_TRUE(c.gemm_from_grid);
+  EXPECT_EQ(c.gemm_gflops, measured);
+  EXPECT_EQ(c.gemm_gflops_now, 100.0);
+  EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (measured * 1e9 * 2));
+  // A file without a measured rate (written in-process) uses the rate given.
+  const ComputeReport given = compute_flop_limit((*dir_ / "jobs1.h5").string(), 100.0);
+  EXPECT_FALSE(given.gemm_from_grid);
+  EXPECT_DOUBLE_EQ(given.limit_seconds(), expected / (100.0e9 * 1));
 }
 
 // Outcomes equal run by run: status, curves, model hashes, and for sources

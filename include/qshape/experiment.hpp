@@ -76,8 +76,11 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
 // Writes results.h5 atomically (layout: docs/results_layout.md): the grid
 // text, every run with its curves and attributes, each source's networks and
 // Z, and per cell and method the summary curves across seeds. `wall_time`
-// (seconds for the whole grid) and `jobs` are stored as root attributes.
+// (seconds for the whole grid) and `jobs` are stored as root attributes, and
+// so is `gemm_gflops` if > 0: the single-thread GEMM rate measured with `jobs`
+// GEMMs at once as the grid started and ended (the machine's limit the FLOP
+// limit of `qshape report --compute` is computed with).
 void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes,
-                              double wall_time = 0, int jobs = 1);
+                              double wall_time = 0, int jobs = 1, double gemm_gflops = 0);
 
 }  // namespace qshape

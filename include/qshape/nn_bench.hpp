@@ -49,6 +49,10 @@ double actor_critic_update_flops(const std::vector<Eigen::Index>& actor_sizes,
 // The single-thread float GEMM rate (GFLOP/s) of an n x n x n product
 // measured now: the median of `repetitions` timings of at least 0.2 s each.
 double gemm_gflops_now(Eigen::Index n = 1024, int repetitions = 3);
+// The same rate with `threads` single-thread GEMMs running at once, one per
+// thread (the machine's own limit for that many single-threaded jobs): the
+// mean over the threads of gemm_gflops_now(n, repetitions).
+double concurrent_gemm_gflops(int threads, Eigen::Index n = 1024, int repetitions = 1);
 
 // CPU seconds consumed so far by the calling thread. The benchmarks time
 // with it rather than the wall clock, so that a busy shared machine

@@ -148,6 +148,8 @@ struct ComputeReport {
   std::int64_t updates = 0;   // gradient steps of the complete runs
   double update_flops = 0;    // their counted FLOPs
   double gemm_gflops = 0;     // single-thread GEMM rate the limit is computed with
+  double gemm_gflops_now = 0;    // the rate measured by the caller now (shown beside a stored one)
+  bool gemm_from_grid = false;   // gemm_gflops is the rate the grid measured as it ran (root gemm_gflops)
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
   double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
   std::int64_t resumed_runs = 0;  // runs loaded from checkpoints, not timed in wall_time
@@ -155,8 +157,10 @@ struct ComputeReport {
   double limit_seconds() const { return update_flops / (gemm_gflops * 1e9 * static_cast<double>(jobs)); }
 };
 // Reads the runs' updates and the grid text (re-parsed for the resolved
-// settings) from a results file; gemm_gflops is stored as given.
-ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops);
+// settings) from a results file. The limit uses the GEMM rate the grid
+// measured while it ran (root attribute gemm_gflops) if the file has one,
+// else `gemm_gflops_now`.
+ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now);
 // One paragraph: FLOPs, the limit, the wall time and their ratio.
 void print_compute_report(std::ostream& out, const ComputeReport& compute);
 

@@ -6,6 +6,7 @@
 #include "commands.hpp"
 #include "qshape/experiment.hpp"
 #include "qshape/experiment_checkpoint.hpp"
+#include "qshape/nn_bench.hpp"
 
 namespace qshape::cli {
 
@@ -42,10 +43,14 @@ void run(const ExperimentOptions& o) {
   std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs; checkpoints in %s\n",
                grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs,
                checkpoints.c_str());
+  // The machine's own limit, as the grid starts and ends (shared machines
+  // drift): `jobs` single-thread GEMMs at once, about 0.2 s each time.
+  const double gemm_start = concurrent_gemm_gflops(o.jobs);
   const auto start = std::chrono::steady_clock::now();
   const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress, checkpoints);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  write_experiment_results(o.out, grid, outcomes, wall, o.jobs);
+  const double gemm_end = concurrent_gemm_gflops(o.jobs);
+  write_experiment_results(o.out, grid, outcomes, wall, o.jobs, 0.5 * (gemm_start + gemm_end));
   std::size_t bad = 0, resumed = 0;
   for (const auto& outcome : outcomes) {
     bad += outcome.status != RunOutcome::Status::Complete;

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <ctime>
 #include <memory>
+#include <numeric>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <utility>
 
 #include "qshape/loss.hpp"
@@ -191,6 +193,16 @@ double gemm_gflops_now(Eigen::Index n, int repetitions) {
   std::vector<double> seconds;
   for (int r = 0; r < std::max(repetitions, 1); ++r) seconds.push_back(seconds_per_call(gemm, 0.2));
   return gemm.flops() / median(seconds) * 1e-9;
+}
+
+double concurrent_gemm_gflops(int threads, Eigen::Index n, int repetitions) {
+  const auto count = static_cast<std::size_t>(std::max(threads, 1));
+  std::vector<double> rates(count);
+  std::vector<std::thread> others;
+  for (std::size_t t = 1; t < count; ++t) others.emplace_back([&, t] { rates[t] = gemm_gflops_now(n, repetitions); });
+  rates[0] = gemm_gflops_now(n, repetitions);
+  for (auto& t : others) t.join();
+  return std::accumulate(rates.begin(), rates.end(), 0.0) / static_cast<double>(count);
 }
 
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {

@@ -478,13 +478,15 @@ double flops_per_update(const AlgoConfig& config, const Task& task) {
 
 }  // namespace
 
-ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops) {
+ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now) {
   const auto file = h5::File::open(path);
   const auto root = file.root();
   h5::check_format(root, kResultsFormat, 1, kResultsFormatVersion);
   const GridConfig grid = parse_grid_config(root.attr_string("grid_config"), path + ":grid_config");
   ComputeReport compute;
-  compute.gemm_gflops = gemm_gflops;
+  compute.gemm_gflops_now = gemm_gflops_now;
+  compute.gemm_from_grid = root.has_attr("gemm_gflops");
+  compute.gemm_gflops = compute.gemm_from_grid ? root.attr_double("gemm_gflops") : gemm_gflops_now;
   if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
   if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
   if (root.has_attr("resumed_runs")) compute.resumed_runs = root.attr_int("resumed_runs");
@@ -514,12 +516,17 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
     out << line;
     return;
   }
+  char rate[160];
+  if (c.gemm_from_grid)
+    std::snprintf(rate, sizeof rate, "single-thread GEMM %.1f GFLOP/s per job while the grid ran (%.1f now)",
+                  c.gemm_gflops, c.gemm_gflops_now);
+  else
+    std::snprintf(rate, sizeof rate, "single-thread GEMM now %.1f GFLOP/s", c.gemm_gflops);
   std::snprintf(line, sizeof line,
-                "\ncompute: %lld gradient steps, %.1f TFLOP of updates; single-thread GEMM now %.1f GFLOP/s\n"
+                "\ncompute: %lld gradient steps, %.1f TFLOP of updates; %s\n"
                 "  FLOP limit with %lld jobs: %.1f s; the grid took %.1f s = %.2f x the limit\n",
-                static_cast<long long>(c.updates), c.update_flops * 1e-12, c.gemm_gflops,
-                static_cast<long long>(c.jobs), c.limit_seconds(), c.wall_time,
-                c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
+                static_cast<long long>(c.updates), c.update_flops * 1e-12, rate, static_cast<long long>(c.jobs),
+                c.limit_seconds(), c.wall_time, c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
   out << line;
   if (c.resumed_runs > 0)
     out << "  (" << c.resumed_runs
