@@ -5,6 +5,7 @@
 #include <stdexcept>
 #include <string>
 #include <system_error>
+#include <vector>
 
 #include "qshape/hdf5_io.hpp"
 #include "qshape/run_file.hpp"
@@ -47,10 +48,7 @@ RunOutcome read_checkpoint(const fs::path& path, const GridConfig& grid, std::si
     throw std::runtime_error(where + "a run of another grid (or of an earlier version of this grid file: grid_hash " +
                              root.attr_string("grid_hash") + ", this grid's is " + text_hash(grid.text) +
                              "); remove the checkpoint directory or write the results elsewhere");
-  if (index >= grid.runs.size())
-    throw std::runtime_error(where + "run index " + std::to_string(index) + " but the grid has " +
-                             std::to_string(grid.runs.size()) + " runs");
-  const RunSpec& run = grid.runs[index];
+  const RunSpec& run = grid.runs[index];  // (index checked by the caller)
   if (root.attr_string("run_id") != run.id)
     throw std::runtime_error(where + "holds run '" + root.attr_string("run_id") + "', but run " + std::to_string(index) +
                              " of the grid is '" + run.id + "'");
@@ -131,14 +129,16 @@ std::vector<std::optional<RunOutcome>> load_run_checkpoints(const fs::path& dir,
 void remove_run_checkpoints(const fs::path& dir) {
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return;
+  std::vector<fs::path> ours;  // collected first: no removal while the directory is being read
   for (const auto& entry : fs::directory_iterator(dir)) {
     const std::string name = entry.path().filename().string();
     const auto parsed = parse_name(name);  // (views into name)
     if (!parsed || !entry.is_regular_file()) continue;
     const std::string_view rest = parsed->second;
     if (rest == ".h5" || rest == ".z.h5" || rest.starts_with(".h5.tmp.") || rest.starts_with(".z.h5.tmp."))
-      fs::remove(entry.path());
+      ours.push_back(entry.path());
   }
+  for (const auto& path : ours) fs::remove(path);
   fs::remove(dir, ec);  // fails, leaving it, if anything else is in it
 }
 
