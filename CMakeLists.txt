@@ -42,7 +42,9 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
   SKIP_PRECOMPILE_HEADERS ON)
 
 # Precompiled headers: CLI11 and GoogleTest are parsed once per target
-# instead of once per file, which roughly halves a clean build (CI builds twice).
+# instead of once per file (about 9% of a clean build's compile time). Eigen
+# stays out: GCC 12's false AVX-512 -Wmaybe-uninitialized warnings come back,
+# as the pragmas of qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
 
 add_library(qshape ${QSHAPE_LIBRARY_SOURCES} ${QSHAPE_KERNEL_SOURCES})
