@@ -211,6 +211,22 @@ DqnConfig tiny_dqn(std::int64_t steps) {
   return c;
 }
 
+// Every Phi(s) and Phi(s') cached in an acrobot-restricted DQN buffer
+// equals a fresh batched evaluation of the stored s and s'.
+void expect_cached_potentials_are_fresh(const ReplayBuffer& buffer, const SourceModel& source, const ZSet& z) {
+  ShapingPotential fresh(source, z, task_by_name("acrobot-restricted"));
+  const auto size = static_cast<Eigen::Index>(buffer.size());
+  Eigen::MatrixXf obs = columns_of(buffer.obs(), size, 6);
+  Eigen::MatrixXf next_obs = columns_of(buffer.next_obs(), size, 6);
+  Eigen::VectorXf phi(size), phi_next(size);
+  fresh.evaluate(obs, Eigen::MatrixXf(0, size), phi);
+  fresh.evaluate(next_obs, Eigen::MatrixXf(0, size), phi_next);
+  for (Eigen::Index i = 0; i < size; ++i) {
+    EXPECT_EQ(buffer.phi()[i], phi(i)) << "slot " << i;
+    EXPECT_EQ(buffer.phi_next()[i], phi_next(i)) << "slot " << i;
+  }
+}
+
 // Phi(s) and Phi(s') are computed as transitions enter the buffer; the
 // carried-over Phi(s) must equal a fresh evaluation of every stored s,
 // across resets, and Phi(s') of every stored s' (final observations kept).
@@ -225,17 +241,7 @@ TEST(DqnShaping, BufferCachesThePotentialsOfEveryStoredTransition) {
   const ReplayBuffer& buffer = *run.buffer;
   ASSERT_TRUE(buffer.spec().potentials);
   ASSERT_GT(run.curves.episodes.size(), 2u) << "the test needs resets inside the buffer";
-  ShapingPotential fresh(source, z, task_by_name("acrobot-restricted"));
-  const auto size = static_cast<Eigen::Index>(buffer.size());
-  Eigen::MatrixXf obs = columns_of(buffer.obs(), size, 6);
-  Eigen::MatrixXf next_obs = columns_of(buffer.next_obs(), size, 6);
-  Eigen::VectorXf phi(size), phi_next(size);
-  fresh.evaluate(obs, Eigen::MatrixXf(0, size), phi);
-  fresh.evaluate(next_obs, Eigen::MatrixXf(0, size), phi_next);
-  for (Eigen::Index i = 0; i < size; ++i) {
-    ASSERT_EQ(buffer.phi()[i], phi(i)) << "slot " << i;
-    ASSERT_EQ(buffer.phi_next()[i], phi_next(i)) << "slot " << i;
-  }
+  expect_cached_potentials_are_fresh(buffer, source, z);
 }
 
 // The same when a collection phase (train_freq 4 x 3 envs) is longer than
@@ -253,16 +259,7 @@ TEST(DqnShaping, PotentialsStayRightWhenAPhaseOutgrowsTheBuffer) {
   const DqnRun run = train_dqn(c, task_by_name("acrobot-restricted"), 3, {}, &transfer);
   const ReplayBuffer& buffer = *run.buffer;
   ASSERT_EQ(buffer.size(), 5u);
-  ShapingPotential fresh(source, z, task_by_name("acrobot-restricted"));
-  Eigen::MatrixXf obs = columns_of(buffer.obs(), 5, 6);
-  Eigen::MatrixXf next_obs = columns_of(buffer.next_obs(), 5, 6);
-  Eigen::VectorXf phi(5), phi_next(5);
-  fresh.evaluate(obs, Eigen::MatrixXf(0, 5), phi);
-  fresh.evaluate(next_obs, Eigen::MatrixXf(0, 5), phi_next);
-  for (Eigen::Index i = 0; i < 5; ++i) {
-    EXPECT_EQ(buffer.phi()[i], phi(i)) << "slot " << i;
-    EXPECT_EQ(buffer.phi_next()[i], phi_next(i)) << "slot " << i;
-  }
+  expect_cached_potentials_are_fresh(buffer, source, z);
 }
 
 TEST(ReplayPotentials, SetPotentialsChecksTheBufferAndTheSlot) {
