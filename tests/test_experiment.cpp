@@ -16,7 +16,9 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 #include <string>
+#include <thread>
 #include <tuple>
 #include <vector>
 
@@ -254,8 +256,8 @@ assert sorted(ia) == sorted(ib), set(ia) ^ set(ib)
 datasets = curves = summaries = attrs = 0
 for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
-    # Timings and how the grid was run (gemm_gflops only where the CLI measured it).
-    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops"}
+    # Timings and how the grid was run (the machine's measurements only where the CLI made them).
+    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops", "grid_cpu_time", "host_steal_time", "cpus"}
     assert sorted(set(oa.attrs) - how) == sorted(set(ob.attrs) - how), name
     for k in oa.attrs:
         if k in how:
@@ -432,10 +434,29 @@ void ExperimentTest::check_flop_limit() {
   EXPECT_EQ(c.gemm_gflops, measured);
   EXPECT_EQ(c.gemm_gflops_now, 100.0);
   EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (measured * 1e9 * 2));
-  // A file without a measured rate (written in-process) uses the rate given.
+  // What the machine gave the grid: CPU time no more than its CPUs had in
+  // the grid's wall time, and steal time where Linux reports it.
+  EXPECT_GT(c.cpu_time, 0.0);
+  EXPECT_EQ(c.cpus, static_cast<std::int64_t>(std::thread::hardware_concurrency()));
+  EXPECT_LE(c.cpu_time, c.wall_time * static_cast<double>(c.cpus) + 0.01);
+  if (fs::exists("/proc/stat")) {
+    EXPECT_GE(c.steal_time, 0.0);
+    EXPECT_LE(c.steal_time, c.wall_time * static_cast<double>(c.cpus) + 0.01);
+  }
+  std::ostringstream printed;
+  print_compute_report(printed, c);
+  EXPECT_NE(printed.str().find("CPU time: "), std::string::npos) << printed.str();
+  EXPECT_NE(printed.str().find(" per job = "), std::string::npos) << printed.str();
+  // A file without a measured rate (written in-process) uses the rate given,
+  // and has no CPU or steal times to show.
   const ComputeReport given = compute_flop_limit((*dir_ / "jobs1.h5").string(), 100.0);
   EXPECT_FALSE(given.gemm_from_grid);
   EXPECT_DOUBLE_EQ(given.limit_seconds(), expected / (100.0e9 * 1));
+  EXPECT_LT(given.cpu_time, 0.0);
+  EXPECT_LT(given.steal_time, 0.0);
+  printed.str("");
+  print_compute_report(printed, given);
+  EXPECT_EQ(printed.str().find("CPU time"), std::string::npos) << printed.str();
 }
 
 // Outcomes equal run by run: status, curves, model hashes, and for sources

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <filesystem>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -717,6 +718,23 @@ TEST(NnBench, ActorCriticUpdateCountsFlopsWithTheActorUpdateAmortised) {
   EXPECT_TRUE(std::isfinite(td3.last_critic_loss()));
   EXPECT_NE(td3.name().find("td3_update actor/critic [8, 5] batch 4"), std::string::npos);
   EXPECT_THROW(qshape::ActorCriticUpdateBench("td3", {8}, 0), std::invalid_argument);
+}
+
+// The clocks the grid runner records (results.h5 grid_cpu_time,
+// host_steal_time): they only move forwards, and CPU work moves the process's.
+TEST(NnBench, ProcessCpuTimeCountsWorkAndStealTimeNeverDecreases) {
+  const double steal_before = qshape::host_steal_seconds();
+  const double cpu_before = qshape::process_cpu_seconds();
+  volatile double sink = 0;
+  while (qshape::process_cpu_seconds() - cpu_before < 0.05) sink = sink + 1.0;
+  EXPECT_GE(qshape::process_cpu_seconds() - cpu_before, 0.05);
+  const double steal_after = qshape::host_steal_seconds();
+  if (std::filesystem::exists("/proc/stat")) {  // Linux: steal is reported, and a count since boot
+    EXPECT_GE(steal_before, 0.0);
+    EXPECT_GE(steal_after, steal_before);
+  } else {
+    EXPECT_LT(steal_after, 0.0);
+  }
 }
 
 }  // namespace

@@ -73,14 +73,23 @@ using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
 std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {},
                                        const std::filesystem::path& checkpoint_dir = {});
 
+// How long a grid took and what the machine gave it while it ran: root
+// attributes of results.h5 (docs/results_layout.md), none of which the
+// results depend on. Negative or zero values are "not measured" and not written.
+struct GridTiming {
+  double wall_time = 0;    // seconds for the whole grid
+  int jobs = 1;
+  double gemm_gflops = 0;  // single-thread GEMM rate with `jobs` GEMMs at once, as the grid started and ended
+  double cpu_time = -1;    // CPU seconds (user + system) the process got while the grid ran
+  double steal_time = -1;  // seconds the host took from the machine's CPUs meanwhile (host_steal_seconds)
+  int cpus = 0;            // the machine's CPUs (the steal time is summed over them)
+};
+
 // Writes results.h5 atomically (layout: docs/results_layout.md): the grid
 // text, every run with its curves and attributes, each source's networks and
-// Z, and per cell and method the summary curves across seeds. `wall_time`
-// (seconds for the whole grid) and `jobs` are stored as root attributes, and
-// so is `gemm_gflops` if > 0: the single-thread GEMM rate measured with `jobs`
-// GEMMs at once as the grid started and ended (the machine's limit the FLOP
-// limit of `qshape report --compute` is computed with).
+// Z, and per cell and method the summary curves across seeds, and `timing`
+// as root attributes (`qshape report --compute` reads them).
 void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes,
-                              double wall_time = 0, int jobs = 1, double gemm_gflops = 0);
+                              const GridTiming& timing = {});
 
 }  // namespace qshape

@@ -58,6 +58,13 @@ double concurrent_gemm_gflops(int threads, Eigen::Index n = 1024, int repetition
 // with it rather than the wall clock, so that a busy shared machine
 // (preemption) does not count against the code under test.
 double thread_cpu_seconds();
+// CPU seconds (user + system) consumed so far by the whole process.
+double process_cpu_seconds();
+// Seconds the host has taken from this (virtual) machine's CPUs since boot,
+// summed over its CPUs: the "steal" column of Linux's /proc/stat. On a
+// shared VM this is the time our runnable threads waited for the host; a
+// negative value means the machine does not report it.
+double host_steal_seconds();
 
 // One benchmark case, timings as the median over repetitions.
 struct NnBenchResult {

@@ -153,6 +153,11 @@ struct ComputeReport {
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
   double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
   std::int64_t resumed_runs = 0;  // runs loaded from checkpoints, not timed in wall_time
+  // What the machine gave the grid (root attributes grid_cpu_time,
+  // host_steal_time and cpus; < 0 or 0 where the file does not record them).
+  double cpu_time = -1;    // CPU seconds the process got
+  double steal_time = -1;  // seconds the host took from the machine's CPUs meanwhile
+  std::int64_t cpus = 0;
   // The FLOP limit: update_flops / (gemm_gflops * jobs), in seconds.
   double limit_seconds() const { return update_flops / (gemm_gflops * 1e9 * static_cast<double>(jobs)); }
 };

@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <thread>
 
 #include "commands.hpp"
 #include "qshape/experiment.hpp"
@@ -45,12 +46,22 @@ void run(const ExperimentOptions& o) {
                checkpoints.c_str());
   // The machine's own limit, as the grid starts and ends (shared machines
   // drift): `jobs` single-thread GEMMs at once, about 0.2 s each time.
+  // And what the runs got of it: the process's CPU time and the time the
+  // host took from the machine's CPUs (steal) while the grid ran.
   const double gemm_start = concurrent_gemm_gflops(o.jobs);
   const auto start = std::chrono::steady_clock::now();
+  const double cpu_start = process_cpu_seconds(), steal_start = host_steal_seconds();
   const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress, checkpoints);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double cpu_end = process_cpu_seconds(), steal_end = host_steal_seconds();
   const double gemm_end = concurrent_gemm_gflops(o.jobs);
-  write_experiment_results(o.out, grid, outcomes, wall, o.jobs, 0.5 * (gemm_start + gemm_end));
+  write_experiment_results(o.out, grid, outcomes,
+                           {.wall_time = wall,
+                            .jobs = o.jobs,
+                            .gemm_gflops = 0.5 * (gemm_start + gemm_end),
+                            .cpu_time = cpu_end - cpu_start,
+                            .steal_time = steal_start >= 0 && steal_end >= 0 ? steal_end - steal_start : -1,
+                            .cpus = static_cast<int>(std::thread::hardware_concurrency())});
   std::size_t bad = 0, resumed = 0;
   for (const auto& outcome : outcomes) {
     bad += outcome.status != RunOutcome::Status::Complete;

@@ -61,16 +61,21 @@ void write_source(const h5::Group& group, std::size_t run_index, const RunOutcom
 }  // namespace
 
 void write_experiment_results(const std::string& path, const GridConfig& grid, const std::vector<RunOutcome>& outcomes,
-                              double wall_time, int jobs, double gemm_gflops) {
+                              const GridTiming& timing) {
   if (outcomes.size() != grid.runs.size())
     throw std::invalid_argument("write_experiment_results: " + std::to_string(outcomes.size()) + " outcomes for " +
                                 std::to_string(grid.runs.size()) + " runs");
   h5::AtomicFileWriter writer(path);
   const auto root = writer.root();
   write_results_header(root, grid.name, grid.text);
-  root.set_attr_double("grid_wall_time", wall_time);
-  root.set_attr_int("jobs", jobs);
-  if (gemm_gflops > 0) root.set_attr_double("gemm_gflops", gemm_gflops);
+  root.set_attr_double("grid_wall_time", timing.wall_time);
+  root.set_attr_int("jobs", timing.jobs);
+  if (timing.gemm_gflops > 0) root.set_attr_double("gemm_gflops", timing.gemm_gflops);
+  if (timing.cpu_time >= 0) root.set_attr_double("grid_cpu_time", timing.cpu_time);
+  if (timing.steal_time >= 0 && timing.cpus > 0) {
+    root.set_attr_double("host_steal_time", timing.steal_time);
+    root.set_attr_int("cpus", timing.cpus);
+  }
   std::int64_t resumed = 0;
   for (const auto& out : outcomes) resumed += out.resumed;
   root.set_attr_int("resumed_runs", resumed);  // loaded from checkpoints: not part of grid_wall_time

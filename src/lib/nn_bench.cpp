@@ -2,12 +2,15 @@
 
 #include <algorithm>
 #include <ctime>
+#include <fstream>
 #include <memory>
 #include <numeric>
 #include <stdexcept>
 #include <string>
 #include <thread>
 #include <utility>
+
+#include <unistd.h>
 
 #include "qshape/loss.hpp"
 #include "qshape/rng.hpp"
@@ -87,6 +90,25 @@ double thread_cpu_seconds() {
   timespec t{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
   return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+double process_cpu_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+double host_steal_seconds() {
+  // First line: "cpu  user nice system idle iowait irq softirq steal ...",
+  // in clock ticks (USER_HZ).
+  std::ifstream stat("/proc/stat");
+  std::string label;
+  long long fields[8] = {};
+  if (!(stat >> label) || label != "cpu") return -1;
+  for (auto& f : fields)
+    if (!(stat >> f)) return -1;
+  const long ticks_per_second = sysconf(_SC_CLK_TCK);
+  return ticks_per_second > 0 ? static_cast<double>(fields[7]) / static_cast<double>(ticks_per_second) : -1;
 }
 
 DqnUpdateBench::DqnUpdateBench(std::vector<Eigen::Index> sizes, Eigen::Index batch, std::uint64_t seed)

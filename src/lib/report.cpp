@@ -490,6 +490,11 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now
   if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
   if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
   if (root.has_attr("resumed_runs")) compute.resumed_runs = root.attr_int("resumed_runs");
+  if (root.has_attr("grid_cpu_time")) compute.cpu_time = root.attr_double("grid_cpu_time");
+  if (root.has_attr("host_steal_time") && root.has_attr("cpus")) {
+    compute.steal_time = root.attr_double("host_steal_time");
+    compute.cpus = root.attr_int("cpus");
+  }
   const auto runs = root.open_group("runs");
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
     const auto run = runs.open_group(std::to_string(i));
@@ -528,6 +533,21 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
                 static_cast<long long>(c.updates), c.update_flops * 1e-12, rate, static_cast<long long>(c.jobs),
                 c.limit_seconds(), c.wall_time, c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
   out << line;
+  // On a shared machine the wall time includes time the runs were ready but
+  // the host ran someone else: the CPU time says how much they really got.
+  if (c.cpu_time >= 0) {
+    const double per_job = c.cpu_time / static_cast<double>(c.jobs);
+    std::snprintf(line, sizeof line, "  CPU time: %.1f s, %.1f s per job = %.2f x the limit", c.cpu_time, per_job,
+                  c.limit_seconds() > 0 ? per_job / c.limit_seconds() : 0.0);
+    out << line;
+    if (c.steal_time >= 0) {
+      std::snprintf(line, sizeof line, "; the host took %.1f s of the %lld CPUs' %.1f s (steal, %.1f%%)",
+                    c.steal_time, static_cast<long long>(c.cpus), c.wall_time * static_cast<double>(c.cpus),
+                    100.0 * c.steal_time / (c.wall_time * static_cast<double>(c.cpus)));
+      out << line;
+    }
+    out << '\n';
+  }
   if (c.resumed_runs > 0)
     out << "  (" << c.resumed_runs
         << " runs were loaded from checkpoints, so the wall time covers only the others: the ratio understates "
