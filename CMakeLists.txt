@@ -5,6 +5,7 @@ option(QSHAPE_TESTS "Build the GoogleTest suite" ON)
 option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
 option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)" ON)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -18,6 +19,9 @@ find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(CLI11 REQUIRED)
 find_package(tomlplusplus 3 REQUIRED)
+if(QSHAPE_MPI)
+  find_package(MPI REQUIRED COMPONENTS C)
+endif()
 
 # Flags shared by every target of ours, set per target (never globally).
 add_library(qshape_flags INTERFACE)
@@ -71,6 +75,13 @@ target_precompile_headers(qshape_cli PRIVATE ${QSHAPE_PCH_HEADERS} <CLI/CLI.hpp>
 target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench ${PROJECT_SOURCE_DIR}/kernels)
 # `qshape report --png` runs tools/plot_results.py from the source tree.
 target_compile_definitions(qshape_cli PRIVATE QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
+if(QSHAPE_MPI)
+  # Only the CLI talks to MPI (src/cli/mpi_world.cpp); the library does not.
+  target_link_libraries(qshape_cli PRIVATE MPI::MPI_C)
+  target_compile_definitions(qshape_cli PRIVATE QSHAPE_MPI=1)
+else()
+  target_compile_definitions(qshape_cli PRIVATE QSHAPE_MPI=0)
+endif()
 
 if(QSHAPE_TESTS)
   enable_testing()

@@ -1,6 +1,12 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The MPI launcher the CLI's distributed grid is tested with (empty: not built with MPI).
+set(QSHAPE_TEST_MPIEXEC "")
+if(QSHAPE_MPI)
+  set(QSHAPE_TEST_MPIEXEC "${MPIEXEC_EXECUTABLE}")
+endif()
+
 # One test program per source area: tests/test_<area>.cpp.
 file(GLOB QSHAPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(source ${QSHAPE_TEST_SOURCES})
@@ -10,7 +16,8 @@ foreach(source ${QSHAPE_TEST_SOURCES})
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/kernels)
   target_compile_definitions(${name} PRIVATE
     QSHAPE_CLI_PATH="$<TARGET_FILE:qshape_cli>"
-    QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
+    QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
+    QSHAPE_MPIEXEC="${QSHAPE_TEST_MPIEXEC}")
   add_dependencies(${name} qshape_cli)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
   # All test programs share one precompiled header, built with the first.

@@ -102,6 +102,7 @@ class ExperimentTest : public ::testing::Test {
   void check_flop_limit();
   void check_resume_in_process();
   void check_resume_after_kill();
+  void check_mpi_ranks_write_the_same_file();
   static void TearDownTestSuite() {
     std::error_code ignored;
     fs::remove_all(*dir_, ignored);
@@ -581,6 +582,29 @@ void ExperimentTest::check_resume_after_kill() {
   }
 }
 
+// The grid spread over 3 MPI ranks (4 sources: rank 0 gets two of them,
+// ranks 1 and 2 one each) writes the file one process writes, and cleans up
+// its checkpoints.
+void ExperimentTest::check_mpi_ranks_write_the_same_file() {
+  if (std::string(QSHAPE_MPIEXEC).empty()) {
+    std::printf("(skipped: built without MPI)\n");
+    return;
+  }
+  const auto r = run_command("cd " + shell_quote(dir_->string()) + " && " + shell_quote(QSHAPE_MPIEXEC) + " -n 3 " +
+                             shell_quote(QSHAPE_CLI_PATH) + " experiment tiny.toml --out mpi.h5 --jobs 1 --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("mpi.h5: 20 runs in "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(" with 1 jobs x 3 ranks (0 from checkpoints), 20 complete"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(*dir_ / "mpi.h5.runs"));
+  const auto root = h5::File::open(*dir_ / "mpi.h5").root();
+  EXPECT_EQ(root.attr_int("jobs"), 3);  // every worker of every rank: the FLOP limit's divisor
+  EXPECT_EQ(root.attr_int("resumed_runs"), 0);
+  if (!python_with_h5py().empty()) {
+    const auto same = compare_results_files(*dir_, *dir_ / "jobs2.h5", *dir_ / "mpi.h5");
+    EXPECT_EQ(same.exit_code, 0) << same.output;
+  }
+}
+
 // One test for everything that needs the grid's results, so that the grid
 // runs once (ctest runs every test in a process of its own).
 TEST_F(ExperimentTest, TinyGridEndToEnd) {
@@ -621,6 +645,45 @@ TEST_F(ExperimentTest, TinyGridEndToEnd) {
     SCOPED_TRACE("resume after kill -9");
     check_resume_after_kill();
   }
+  {
+    SCOPED_TRACE("spread over MPI ranks");
+    check_mpi_ranks_write_the_same_file();
+  }
+}
+
+// Shares of a grid over 3 processes: every run in exactly one, each target
+// with its source, and every cell's sources spread over the shares.
+TEST(RunShare, EveryRunHasOneOwnerWhichAlsoOwnsItsSource) {
+  const GridConfig grid = parse_grid_config(kGrid, "tiny.toml");
+  constexpr int kShares = 3;
+  std::vector<std::size_t> owned(kShares, 0);
+  for (const RunSpec& run : grid.runs) {
+    int owners = 0;
+    for (int k = 0; k < kShares; ++k) {
+      const RunShare share{k, kShares};
+      if (!share.owns(run)) continue;
+      ++owners;
+      ++owned[static_cast<std::size_t>(k)];
+      EXPECT_TRUE(share.owns(grid.runs[run.source_run])) << run.id;
+    }
+    EXPECT_EQ(owners, 1) << run.id;
+  }
+  // 4 sources of 5 runs each (a source, 4 methods): 2, 1 and 1 of them.
+  EXPECT_EQ(owned, (std::vector<std::size_t>{10, 5, 5}));
+  // Sources cell by cell, seed by seed, dealt out in turn: share 0 gets the
+  // first cell's seed 0 and the second cell's seed 1.
+  const auto sources = grid.runs_of(RunRole::Source);
+  ASSERT_EQ(sources.size(), 4u);
+  EXPECT_TRUE((RunShare{0, kShares}.owns(*sources[0])));
+  EXPECT_TRUE((RunShare{1, kShares}.owns(*sources[1])));
+  EXPECT_TRUE((RunShare{2, kShares}.owns(*sources[2])));
+  EXPECT_TRUE((RunShare{0, kShares}.owns(*sources[3])));
+}
+
+TEST(RunShare, AShareOutsideTheCountIsRefused) {
+  const GridConfig grid = parse_grid_config(kGrid, "tiny.toml");
+  expect_error<std::invalid_argument>([&] { run_experiment(grid, 1, {}, {}, RunShare{3, 3}); }, {"run share 3 of 3"});
+  expect_error<std::invalid_argument>([&] { run_experiment(grid, 1, {}, {}, RunShare{0, 0}); }, {"run share 0 of 0"});
 }
 
 }  // namespace

@@ -60,6 +60,18 @@ struct ExperimentProgress {
 };
 using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
 
+// One process's share of a grid spread over `count` processes (MPI ranks),
+// by source: the runs of source i (the source and every target that learns
+// from it, scratch included) belong to process i % count. Sources are
+// numbered cell by cell, seed by seed, so each cell's seeds spread evenly.
+struct RunShare {
+  int index = 0;
+  int count = 1;
+  bool owns(const RunSpec& run) const {
+    return run.source_run % static_cast<std::size_t>(count) == static_cast<std::size_t>(index);
+  }
+};
+
 // Runs every run of `grid` with `jobs` worker threads (>= 1), each run on
 // one thread (OpenMP inside a run is set to one thread). A run that throws
 // is recorded as Failed with its message; the targets of a failed source are
@@ -70,8 +82,11 @@ using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
 // With a `checkpoint_dir` (created if missing), every run that completes is
 // saved there at once, and runs already saved there are loaded instead of
 // run (experiment_checkpoint.hpp), reported through `progress` first.
+//
+// With a `share`, only the runs it owns are run (or loaded); the others stay
+// Pending, and progress counts only the owned ones.
 std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {},
-                                       const std::filesystem::path& checkpoint_dir = {});
+                                       const std::filesystem::path& checkpoint_dir = {}, const RunShare& share = {});
 
 // How long a grid took and what the machine gave it while it ran: root
 // attributes of results.h5 (docs/results_layout.md), none of which the

@@ -1,10 +1,16 @@
-// qshape experiment GRID.toml --out results.h5 [--jobs N] [--checkpoints DIR]
+// qshape experiment GRID.toml --out results.h5 [--jobs N] [--checkpoints DIR], in one process or
+// over the ranks of an MPI launch (mpiexec -n N qshape experiment ...)
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "commands.hpp"
+#include "mpi_world.hpp"
 #include "qshape/experiment.hpp"
 #include "qshape/experiment_checkpoint.hpp"
 #include "qshape/nn_bench.hpp"
@@ -21,7 +27,8 @@ struct ExperimentOptions {
   bool quiet = false;
 };
 
-void print_progress(const ExperimentProgress& p) {
+// `rank` prefixes the line when the grid is spread over MPI ranks (>= 0).
+void print_progress(const ExperimentProgress& p, int rank) {
   const double eta = p.done > 0 ? p.elapsed_seconds / p.done * (p.total - p.done) : 0;
   const RunOutcome& o = *p.last_outcome;
   std::string latest = status_name(o.status);
@@ -32,52 +39,107 @@ void print_progress(const ExperimentProgress& p) {
   }
   if (o.resumed) latest += " (from the checkpoint)";
   if (!o.message.empty()) latest += ": " + o.message;
-  std::fprintf(stderr, "[%zu/%zu] %s (%.1f s): %s  |  %zu failed, elapsed %.0f s, ETA %.0f s\n", p.done, p.total,
-               p.last->id.c_str(), o.wall_time, latest.c_str(), p.failed, p.elapsed_seconds, eta);
+  const std::string prefix = rank >= 0 ? "rank " + std::to_string(rank) + " " : "";
+  std::fprintf(stderr, "%s[%zu/%zu] %s (%.1f s): %s  |  %zu failed, elapsed %.0f s, ETA %.0f s\n", prefix.c_str(),
+               p.done, p.total, p.last->id.c_str(), o.wall_time, latest.c_str(), p.failed, p.elapsed_seconds, eta);
 }
 
-void run(const ExperimentOptions& o) {
+// The sum over the ranks of the host steal time of each rank's machine,
+// counted once per machine (ranks on one machine share its /proc/stat); -1
+// if a machine does not report it. `cpus` gets the machines' CPUs.
+double steal_over_machines(const MpiWorld& world, double steal, int& cpus) {
+  const auto names = world.gather_all(world.processor_name());
+  const bool first_on_machine =
+      std::find(names.begin(), names.end(), names[static_cast<std::size_t>(world.rank())]) - names.begin() ==
+      world.rank();
+  cpus = static_cast<int>(world.sum(first_on_machine ? std::thread::hardware_concurrency() : 0));
+  if (world.sum(steal < 0 ? 1 : 0) > 0) return -1;
+  return world.sum(first_on_machine ? steal : 0);
+}
+
+// One process, or one MPI rank of a launch: rank r runs the runs of the
+// sources r, r + N, ... (RunShare) and saves them in the checkpoint
+// directory, which must be one the ranks share (a shared filesystem across
+// machines); rank 0 then loads them all from it and writes the results file.
+void run_on(const ExperimentOptions& o, const MpiWorld& world) {
+  const bool root = world.rank() == 0, distributed = world.size() > 1;
   const GridConfig grid = load_grid_config(o.grid);
-  check_output_path("--out", o.out);  // before hours of work, not after
+  if (root) check_output_path("--out", o.out);  // before hours of work, not after
   const std::filesystem::path checkpoints =
       o.checkpoints.empty() ? default_checkpoint_dir(o.out) : std::filesystem::path(o.checkpoints);
-  std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs; checkpoints in %s\n",
-               grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(), o.jobs,
-               checkpoints.c_str());
+  if (root)
+    std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs x %d ranks; "
+                 "checkpoints in %s\n", grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(),
+                 o.jobs, world.size(), checkpoints.c_str());
+  const int rank = distributed ? world.rank() : -1;
+  const ExperimentProgressFn progress =
+      o.quiet ? ExperimentProgressFn{} : [rank](const ExperimentProgress& p) { print_progress(p, rank); };
+
   // The machine's own limit, as the grid starts and ends (shared machines
-  // drift): `jobs` single-thread GEMMs at once, about 0.2 s each time.
-  // And what the runs got of it: the process's CPU time and the time the
-  // host took from the machine's CPUs (steal) while the grid ran.
+  // drift): `jobs` single-thread GEMMs at once, about 0.2 s each time. And
+  // what the runs got of it: the process's CPU time and the time the host
+  // took from the machine's CPUs (steal) while the grid ran.
   const double gemm_start = concurrent_gemm_gflops(o.jobs);
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_seconds(), steal_start = host_steal_seconds();
-  const auto outcomes = run_experiment(grid, o.jobs, o.quiet ? ExperimentProgressFn{} : print_progress, checkpoints);
+  auto outcomes = run_experiment(grid, o.jobs, progress, checkpoints, RunShare{world.rank(), world.size()});
+  if (distributed) {
+    // Collective, so it returns once every rank has its runs saved.
+    std::vector<std::uint8_t> resumed(grid.runs.size());
+    for (std::size_t i = 0; i < grid.runs.size(); ++i) resumed[i] = outcomes[i].resumed;
+    world.max_each(resumed);
+    if (root) {
+      // Every complete run loads; a failed or skipped one (never saved) runs
+      // again here and ends as it did on its rank.
+      outcomes = run_experiment(grid, o.jobs, [&](const ExperimentProgress& p) {
+        if (progress && !p.last_outcome->resumed) progress(p);
+      }, checkpoints);
+      for (std::size_t i = 0; i < grid.runs.size(); ++i) outcomes[i].resumed = outcomes[i].resumed && resumed[i];
+    }
+  }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double cpu_end = process_cpu_seconds(), steal_end = host_steal_seconds();
   const double gemm_end = concurrent_gemm_gflops(o.jobs);
-  write_experiment_results(o.out, grid, outcomes,
-                           {.wall_time = wall,
-                            .jobs = o.jobs,
-                            .gemm_gflops = 0.5 * (gemm_start + gemm_end),
-                            .cpu_time = cpu_end - cpu_start,
-                            .steal_time = steal_start >= 0 && steal_end >= 0 ? steal_end - steal_start : -1,
-                            .cpus = static_cast<int>(std::thread::hardware_concurrency())});
+  GridTiming timing{.wall_time = wall,
+                    .jobs = o.jobs * world.size(),
+                    .gemm_gflops = world.sum(0.5 * (gemm_start + gemm_end)) / world.size(),
+                    .cpu_time = world.sum(cpu_end - cpu_start),
+                    .steal_time = -1,
+                    .cpus = 0};
+  timing.steal_time =
+      steal_over_machines(world, steal_start >= 0 && steal_end >= 0 ? steal_end - steal_start : -1, timing.cpus);
+
   std::size_t bad = 0, resumed = 0;
-  for (const auto& outcome : outcomes) {
-    bad += outcome.status != RunOutcome::Status::Complete;
-    resumed += outcome.resumed;
-  }
-  std::printf("%s: %zu runs in %.1f s with %d jobs (%zu from checkpoints), %zu complete, %zu failed or skipped\n",
-              o.out.c_str(), outcomes.size(), wall, o.jobs, resumed, outcomes.size() - bad, bad);
-  // results.h5 now holds everything the checkpoints held; they are kept only
-  // while some run is still to be done (running the grid again redoes those).
-  if (bad == 0) remove_run_checkpoints(checkpoints);
-  if (bad > 0) {
+  if (root) {
+    write_experiment_results(o.out, grid, outcomes, timing);
+    for (const auto& outcome : outcomes) {
+      bad += outcome.status != RunOutcome::Status::Complete;
+      resumed += outcome.resumed;
+    }
+    std::printf("%s: %zu runs in %.1f s with %d jobs x %d ranks (%zu from checkpoints), %zu complete, %zu failed or "
+                "skipped\n", o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed,
+                outcomes.size() - bad, bad);
+    // results.h5 now holds everything the checkpoints held; they are kept
+    // only while some run is still to be done (running the grid again redoes those).
+    if (bad == 0) remove_run_checkpoints(checkpoints);
     for (std::size_t i = 0; i < outcomes.size(); ++i)
       if (outcomes[i].status != RunOutcome::Status::Complete)
         std::fprintf(stderr, "  %s %s: %s\n", grid.runs[i].id.c_str(), status_name(outcomes[i].status).c_str(),
                      outcomes[i].message.c_str());
-    throw ExitCode{2};
+  }
+  if (world.sum(static_cast<double>(bad)) > 0) throw ExitCode{2};  // every rank exits as rank 0 does
+}
+
+void run(const ExperimentOptions& o) {
+  const MpiWorld world;
+  if (world.size() == 1) return run_on(o, world);
+  try {
+    run_on(o, world);
+  } catch (const ExitCode&) {
+    throw;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "qshape: error on rank %d of %d: %s\n", world.rank(), world.size(), e.what());
+    world.abort(1);
   }
 }
 

@@ -115,13 +115,25 @@ std::string status_name(RunOutcome::Status status) {
 }
 
 std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress,
-                                       const std::filesystem::path& checkpoint_dir) {
+                                       const std::filesystem::path& checkpoint_dir, const RunShare& share) {
   if (jobs < 1) throw std::invalid_argument("jobs must be at least 1, got " + std::to_string(jobs));
+  if (share.count < 1 || share.index < 0 || share.index >= share.count)
+    throw std::invalid_argument("run share " + std::to_string(share.index) + " of " + std::to_string(share.count) +
+                                " is not one of [0, count)");
   const auto start = Clock::now();
   std::vector<RunOutcome> outcomes(grid.runs.size());
   std::mutex report_lock;             // guards done, failed, finished and the progress callback
   std::condition_variable run_finished;
+  // finished: done now or loaded; runs of other shares count as finished
+  // from the start, so that no worker picks them up.
   std::vector<char> finished(grid.runs.size(), 0);
+  std::size_t total = 0;
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    if (share.owns(grid.runs[i]))
+      ++total;
+    else
+      finished[i] = 1;
+  }
   std::size_t done = 0, failed = 0;
 
   const bool checkpoints = !checkpoint_dir.empty();
@@ -129,12 +141,11 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
     std::filesystem::create_directories(checkpoint_dir);
     auto saved = load_run_checkpoints(checkpoint_dir, grid);
     for (std::size_t i = 0; i < saved.size(); ++i) {
-      if (!saved[i]) continue;
+      if (!saved[i] || !share.owns(grid.runs[i])) continue;
       outcomes[i] = std::move(*saved[i]);
       finished[i] = 1;
       ++done;
-      if (progress)
-        progress({done, grid.runs.size(), failed, seconds_between(start, Clock::now()), &grid.runs[i], &outcomes[i]});
+      if (progress) progress({done, total, failed, seconds_between(start, Clock::now()), &grid.runs[i], &outcomes[i]});
     }
   }
 
@@ -155,8 +166,7 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
     run_finished.notify_all();
     ++done;
     if (out.status != RunOutcome::Status::Complete) ++failed;
-    if (progress)
-      progress({done, grid.runs.size(), failed, seconds_between(start, Clock::now()), &grid.runs[index], &out});
+    if (progress) progress({done, total, failed, seconds_between(start, Clock::now()), &grid.runs[index], &out});
   };
 
   const auto execute = [&](std::size_t index) {
@@ -198,7 +208,7 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
     const int saved = omp_get_max_threads();
     omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
     for (std::size_t k = next++; k < grid.runs.size(); k = next++)
-      if (!finished[k]) execute(k);  // (only loaded checkpoints are finished before the workers start)
+      if (!finished[k]) execute(k);  // (only loaded checkpoints and other shares' runs are finished yet)
     omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
   };
   const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), grid.runs.size());

@@ -1,0 +1,108 @@
+#include "mpi_world.hpp"
+
+#include <algorithm>
+#include <cstdlib>
+#include <stdexcept>
+
+#include <unistd.h>
+
+#if QSHAPE_MPI
+#include <mpi.h>
+#endif
+
+namespace qshape::cli {
+
+namespace {
+
+constexpr std::size_t kTextBytes = 256;  // gather_all's fixed slot per rank
+
+#if QSHAPE_MPI
+void check(int status, const char* call) {
+  if (status != MPI_SUCCESS) throw std::runtime_error(std::string("MPI: ") + call + " failed");
+}
+#endif
+
+}  // namespace
+
+MpiWorld::MpiWorld() {
+#if QSHAPE_MPI
+  int provided = 0;
+  check(MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided), "MPI_Init_thread");
+  initialised_ = true;
+  check(MPI_Comm_rank(MPI_COMM_WORLD, &rank_), "MPI_Comm_rank");
+  check(MPI_Comm_size(MPI_COMM_WORLD, &size_), "MPI_Comm_size");
+#endif
+}
+
+MpiWorld::~MpiWorld() {
+#if QSHAPE_MPI
+  if (initialised_) MPI_Finalize();
+#endif
+}
+
+void MpiWorld::barrier() const {
+#if QSHAPE_MPI
+  check(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
+#endif
+}
+
+double MpiWorld::sum(double value) const {
+#if QSHAPE_MPI
+  double total = 0;
+  check(MPI_Allreduce(&value, &total, 1, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+  return total;
+#else
+  return value;
+#endif
+}
+
+void MpiWorld::max_each(std::vector<std::uint8_t>& values) const {
+#if QSHAPE_MPI
+  check(MPI_Allreduce(MPI_IN_PLACE, values.data(), static_cast<int>(values.size()), MPI_UINT8_T, MPI_MAX,
+                      MPI_COMM_WORLD),
+        "MPI_Allreduce");
+#else
+  (void)values;
+#endif
+}
+
+std::vector<std::string> MpiWorld::gather_all(const std::string& text) const {
+  if (text.size() >= kTextBytes)
+    throw std::invalid_argument("MpiWorld::gather_all: '" + text + "' is longer than " +
+                                std::to_string(kTextBytes - 1) + " bytes");
+  std::vector<char> mine(kTextBytes, '\0');
+  std::copy(text.begin(), text.end(), mine.begin());
+  std::vector<char> all(kTextBytes * static_cast<std::size_t>(size_), '\0');
+#if QSHAPE_MPI
+  check(MPI_Allgather(mine.data(), static_cast<int>(kTextBytes), MPI_CHAR, all.data(), static_cast<int>(kTextBytes),
+                      MPI_CHAR, MPI_COMM_WORLD),
+        "MPI_Allgather");
+#else
+  all = mine;
+#endif
+  std::vector<std::string> texts;
+  for (int r = 0; r < size_; ++r) texts.emplace_back(all.data() + kTextBytes * static_cast<std::size_t>(r));
+  return texts;
+}
+
+std::string MpiWorld::processor_name() const {
+#if QSHAPE_MPI
+  char name[MPI_MAX_PROCESSOR_NAME] = {};
+  int length = 0;
+  check(MPI_Get_processor_name(name, &length), "MPI_Get_processor_name");
+  return std::string(name, static_cast<std::size_t>(length));
+#else
+  char name[256] = {};
+  gethostname(name, sizeof name - 1);
+  return name;
+#endif
+}
+
+void MpiWorld::abort(int code) const {
+#if QSHAPE_MPI
+  if (initialised_ && size_ > 1) MPI_Abort(MPI_COMM_WORLD, code);
+#endif
+  std::exit(code);
+}
+
+}  // namespace qshape::cli

@@ -1,0 +1,43 @@
+// The processes `qshape experiment` runs as: the ranks of an MPI launch
+// (mpiexec -n N qshape experiment ...), or this process alone (no launcher,
+// or a build without MPI: QSHAPE_MPI=OFF). Only the calling (main) thread
+// talks to MPI; the grid's worker threads never do.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace qshape::cli {
+
+class MpiWorld {
+ public:
+  MpiWorld();  // MPI_Init_thread (funneled) if built with MPI
+  ~MpiWorld();  // MPI_Finalize
+  MpiWorld(const MpiWorld&) = delete;
+  MpiWorld& operator=(const MpiWorld&) = delete;
+
+  int rank() const { return rank_; }
+  int size() const { return size_; }
+
+  void barrier() const;
+  // Every rank gets the sum over the ranks.
+  double sum(double value) const;
+  // Every rank gets, entry by entry, the maximum over the ranks (all the
+  // same length).
+  void max_each(std::vector<std::uint8_t>& values) const;
+  // Every rank gets each rank's `text` (each at most 255 bytes), by rank.
+  std::vector<std::string> gather_all(const std::string& text) const;
+  // This machine's name, as MPI reports it (the host name without MPI).
+  std::string processor_name() const;
+  // Ends every rank at once with exit code `code` (one rank's error would
+  // otherwise leave the others waiting at the next collective forever).
+  [[noreturn]] void abort(int code) const;
+
+ private:
+  int rank_ = 0;
+  int size_ = 1;
+  bool initialised_ = false;
+};
+
+}  // namespace qshape::cli
