@@ -28,6 +28,8 @@ namespace {
 
 using testing::expect_error;
 using testing::TempDirTest;
+using testing::ThreadCount;
+using testing::threads_in_a_parallel_region;
 using MatrixD = ActorCriticMatrix<double>;
 
 Task pendulum() { return task_by_name("pendulum"); }
@@ -676,26 +678,6 @@ TEST(ActorCriticDeterminism, SameSeedSameRunOtherSeedOtherRun) {
   const ActorCriticRun other = train_actor_critic(c, disjoint(), 18);
   EXPECT_FALSE(same_bits(a.agent->actor().parameters(), other.agent->actor().parameters()));
   EXPECT_FALSE(same_bits(a.buffer->actions(), other.buffer->actions()));
-}
-
-// Restores the OpenMP thread count on scope exit.
-class ThreadCount {
- public:
-  explicit ThreadCount(int n) : saved_(omp_get_max_threads()) { omp_set_num_threads(n); }
-  ~ThreadCount() { omp_set_num_threads(saved_); }
-
- private:
-  int saved_;
-};
-
-int threads_in_a_parallel_region() {
-  int threads = 0;
-#pragma omp parallel
-  {
-#pragma omp single
-    threads = omp_get_num_threads();
-  }
-  return threads;
 }
 
 TEST(ActorCriticDeterminism, OneAndTwoThreadsGiveBitIdenticalRuns) {

@@ -26,6 +26,8 @@ namespace {
 
 using testing::expect_error;
 using testing::TempDirTest;
+using testing::ThreadCount;
+using testing::threads_in_a_parallel_region;
 
 // ---- Exploration schedule (SB3 get_linear_fn) ----------------------------------
 
@@ -725,26 +727,6 @@ TEST(DqnDeterminism, AnotherSeedGivesAnotherRun) {
   EXPECT_FALSE(same_bits(a.buffer->discrete_actions(), b.buffer->discrete_actions()));
   // The initial networks already differ.
   EXPECT_FALSE(same_bits(DqnAgent(c, 6, 3, 17).q_network().parameters(), DqnAgent(c, 6, 3, 18).q_network().parameters()));
-}
-
-// Restores the OpenMP thread count on scope exit.
-class ThreadCount {
- public:
-  explicit ThreadCount(int n) : saved_(omp_get_max_threads()) { omp_set_num_threads(n); }
-  ~ThreadCount() { omp_set_num_threads(saved_); }
-
- private:
-  int saved_;
-};
-
-int threads_in_a_parallel_region() {
-  int threads = 0;
-#pragma omp parallel
-  {
-#pragma omp single
-    threads = omp_get_num_threads();
-  }
-  return threads;
 }
 
 TEST(DqnDeterminism, OneAndTwoThreadsGiveBitIdenticalRuns) {

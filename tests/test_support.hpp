@@ -1,8 +1,10 @@
 // Helpers shared by the test programs: error-message checks, a fresh
-// directory per test, running commands, and finding a Python with h5py.
+// directory per test, running commands, finding a Python with h5py, and
+// OpenMP thread counts.
 #pragma once
 
 #include <gtest/gtest.h>
+#include <omp.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -98,5 +100,26 @@ class TempDirTest : public ::testing::Test {
  private:
   fs::path dir_;
 };
+
+// Restores the OpenMP thread count on scope exit.
+class ThreadCount {
+ public:
+  explicit ThreadCount(int n) : saved_(omp_get_max_threads()) { omp_set_num_threads(n); }
+  ~ThreadCount() { omp_set_num_threads(saved_); }
+
+ private:
+  int saved_;
+};
+
+// The threads a parallel region gets now (fewer than asked on a busy machine).
+inline int threads_in_a_parallel_region() {
+  int threads = 0;
+#pragma omp parallel
+  {
+#pragma omp single
+    threads = omp_get_num_threads();
+  }
+  return threads;
+}
 
 }  // namespace qshape::testing

@@ -3,9 +3,14 @@
 // evaluations, and progress reports for long runs.
 #pragma once
 
+#include <chrono>
+#include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <vector>
+
+#include "qshape/env_columns.hpp"
 
 namespace qshape {
 
@@ -42,6 +47,46 @@ struct Progress {
 };
 
 using ProgressFn = std::function<void(const Progress&)>;
+
+// The bookkeeping every training loop shares (dqn.cpp, actor_critic.cpp):
+// the run's clock, each finished training episode (into curves.episodes, and
+// the last 100 returns for progress lines), the schedule of the periodic
+// evaluations, and progress reports at most once a second.
+class TrainingLog {
+ public:
+  // The run's clock starts here.
+  TrainingLog(TrainCurves& curves, ProgressFn progress, std::int64_t total_timesteps, std::int64_t eval_freq);
+  double seconds() const;  // since the run started
+
+  // After a vector step of n envs that brought the run to num_timesteps:
+  // next_obs ([obs_dim][n]) <- each transition's s', that is the step's obs,
+  // or the kept final observation where an episode ended (never the reset
+  // one); each ended episode is recorded. Returns how many ended.
+  std::size_t record_step(const EnvColumns<float>& out, std::size_t n, std::int64_t num_timesteps,
+                          std::vector<float>& next_obs);
+  // Whether a periodic evaluation is due at num_timesteps (SB3
+  // EvalCallback), moving the schedule on if so. Never at the end of the
+  // run: the final evaluation, of the network the run returns, is the
+  // caller's, after its last training phase.
+  bool evaluation_due(std::int64_t num_timesteps);
+  // After a training phase: a progress report if a second has passed since the last one.
+  void phase_done(std::int64_t num_timesteps);
+  // The end of the run: curves.steps and curves.wall_time, and a last report.
+  void finish(std::int64_t num_timesteps);
+
+ private:
+  void report(std::int64_t num_timesteps) const;
+
+  using Clock = std::chrono::steady_clock;
+  TrainCurves& curves_;
+  ProgressFn progress_;
+  std::int64_t total_timesteps_;
+  std::int64_t eval_freq_;
+  std::int64_t next_eval_;
+  Clock::time_point start_;
+  double last_report_ = 0;
+  std::deque<double> recent_;  // the last 100 training returns
+};
 
 // Mean, sample standard deviation, min and max of returns.
 struct ReturnStats {

@@ -1,12 +1,9 @@
 #include "qshape/actor_critic.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <deque>
 #include <filesystem>
 #include <limits>
-#include <numeric>
 #include <stdexcept>
 #include <type_traits>
 
@@ -481,15 +478,12 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
 
 ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, std::uint64_t seed,
                                   const ProgressFn& progress, Transfer* transfer) {
-  using Clock = std::chrono::steady_clock;
-  const auto start = Clock::now();
-  const auto seconds_since_start = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
-
   check_config(c);
+  ActorCriticRun run;
+  TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
   const auto n = static_cast<std::size_t>(c.n_envs);
   auto env = make_env(c.algo, task, n, seed);
   const std::size_t obs_dim = env.kObsDim;
-  ActorCriticRun run;
   run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task.action_space, seed);
   if (transfer && transfer->initial_actor) run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
@@ -514,24 +508,14 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   std::vector<float> unit(kActionDim * n);                          // [action_dim][n] scaled actions y
   std::vector<float> torques(kActionDim * n);                       // [action_dim][n] map(y)
   std::vector<float> phi(potential ? n : 0), phi_next(phi.size());   // shaping: Phi(s, a); 0
-  std::deque<double> recent;  // last 100 training returns
   Minibatch minibatch;
 
   std::int64_t num_timesteps = 0;
-  std::int64_t next_eval = c.eval_freq > 0 ? c.eval_freq : kMaxInt;
   const bool per_episode = c.train_freq_unit == "episode";
-  double last_report = 0;
 
   const auto evaluate = [&] {
     const auto index = static_cast<std::uint64_t>(curves.evals.size());
     curves.evals.push_back({num_timesteps, evaluate_actor(agent.actor(), task, c.eval_episodes, eval_seed_base + index)});
-  };
-  const auto report = [&] {
-    if (!progress) return;
-    const double mean = recent.empty() ? std::nan("")
-                                       : std::accumulate(recent.begin(), recent.end(), 0.0) / recent.size();
-    progress({num_timesteps, c.total_timesteps, static_cast<std::int64_t>(curves.episodes.size()), mean,
-              seconds_since_start()});
   };
 
   while (num_timesteps < c.total_timesteps) {
@@ -549,20 +533,9 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
       env.step(torques.data());
       ++collected;
       num_timesteps += c.n_envs;
-
-      // s' is the observation the step reached: for a finished episode the
-      // kept final observation, never the reset one.
-      std::copy(env.out.obs.begin(), env.out.obs.end(), next_obs.begin());
-      for (std::size_t i = 0; i < n; ++i) {
-        if (!(env.out.terminated[i] || env.out.truncated[i])) continue;
-        for (std::size_t k = 0; k < obs_dim; ++k) next_obs[k * n + i] = env.out.final_obs[k * n + i];
-        curves.episodes.push_back({env.out.final_return[i], env.out.final_length[i], num_timesteps,
-                                   seconds_since_start()});
-        recent.push_back(env.out.final_return[i]);
-        if (recent.size() > 100) recent.pop_front();
-        noise.reset(i);
-        ++episodes;
-      }
+      episodes += static_cast<std::int64_t>(log.record_step(env.out, n, num_timesteps, next_obs));
+      for (std::size_t i = 0; i < n; ++i)
+        if (env.out.terminated[i] || env.out.truncated[i]) noise.reset(i);
       if (potential) potential->evaluate_feature_major(obs.data(), torques.data(), n, phi.data());
       buffer.add_batch({.n = n,
                         .obs = obs,
@@ -575,13 +548,8 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
                         .phi_next = phi_next});
       std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
 
-      // Periodic evaluations (SB3 EvalCallback: before this phase's
-      // training); the one at the end of the run is the final evaluation
-      // below, of the network the run returns.
-      if (num_timesteps >= next_eval && num_timesteps < c.total_timesteps) {
-        evaluate();
-        next_eval += c.eval_freq;
-      }
+      // Periodic evaluations: before this phase's training.
+      if (log.evaluation_due(num_timesteps)) evaluate();
     }
     // SB3 train(): after learning_starts.
     if (num_timesteps > c.learning_starts) {
@@ -592,15 +560,11 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
       }
       curves.updates += steps;
     }
-    if (seconds_since_start() - last_report >= 1.0) {
-      last_report = seconds_since_start();
-      report();
-    }
+    log.phase_done(num_timesteps);
   }
+  // The final evaluation, after the last training phase: of the network the run returns (and saves).
   evaluate();
-  curves.steps = num_timesteps;
-  curves.wall_time = seconds_since_start();
-  report();
+  log.finish(num_timesteps);
   return run;
 }
 

@@ -1,11 +1,8 @@
 #include "qshape/dqn.hpp"
 
-#include <chrono>
 #include <cmath>
-#include <deque>
 #include <filesystem>
 #include <limits>
-#include <numeric>
 #include <optional>
 #include <stdexcept>
 
@@ -279,15 +276,12 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
 
 DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const ProgressFn& progress,
                  Transfer* transfer) {
-  using Clock = std::chrono::steady_clock;
-  const auto start = Clock::now();
-  const auto seconds_since_start = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
-
+  DqnRun run;
+  TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
   const auto n = static_cast<std::size_t>(c.n_envs);
   auto env = make_env(task, n, seed);
   const std::size_t obs_dim = env.kObsDim;
   const std::size_t num_actions = task.action_space.num_actions();
-  DqnRun run;
   run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
   if (transfer && transfer->initial_q) run.agent->load_q_network(*transfer->initial_q);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
@@ -312,26 +306,16 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   std::optional<PhasePotentials> potentials;
   if (potential) potentials.emplace(*potential, obs_dim, n, static_cast<std::size_t>(c.train_freq), obs);
   const std::vector<float> no_potential(potential ? n : 0, 0.0f);  // placeholders until the phase ends
-  std::deque<double> recent;  // last 100 training returns
   Minibatch minibatch;
 
   std::int64_t num_timesteps = 0, n_calls = 0;
   const std::int64_t target_every = std::max<std::int64_t>(c.target_update_interval / c.n_envs, 1);
   double exploration_rate = c.exploration_initial_eps;
-  std::int64_t next_eval = c.eval_freq > 0 ? c.eval_freq : kMaxInt;
-  double last_report = 0;
 
   const auto evaluate = [&] {
     const auto index = static_cast<std::uint64_t>(curves.evals.size());
     curves.evals.push_back(
         {num_timesteps, evaluate_dqn(agent.q_network(), task, c.eval_episodes, eval_seed_base + index)});
-  };
-  const auto report = [&] {
-    if (!progress) return;
-    const double mean = recent.empty() ? std::nan("")
-                                       : std::accumulate(recent.begin(), recent.end(), 0.0) / recent.size();
-    progress({num_timesteps, c.total_timesteps, static_cast<std::int64_t>(curves.episodes.size()), mean,
-              seconds_since_start()});
   };
 
   while (num_timesteps < c.total_timesteps) {
@@ -346,18 +330,7 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       }
       env.step(actions.data());
       num_timesteps += c.n_envs;
-
-      // s' is the observation the step reached: for a finished episode the
-      // kept final observation, never the reset one.
-      std::copy(env.out.obs.begin(), env.out.obs.end(), next_obs.begin());
-      for (std::size_t i = 0; i < n; ++i) {
-        if (!(env.out.terminated[i] || env.out.truncated[i])) continue;
-        for (std::size_t k = 0; k < obs_dim; ++k) next_obs[k * n + i] = env.out.final_obs[k * n + i];
-        curves.episodes.push_back({env.out.final_return[i], env.out.final_length[i], num_timesteps,
-                                   seconds_since_start()});
-        recent.push_back(env.out.final_return[i]);
-        if (recent.size() > 100) recent.pop_front();
-      }
+      log.record_step(env.out, n, num_timesteps, next_obs);
       // A phase longer than the buffer would overwrite its own staged slots.
       if (potentials && (potentials->steps() + 1) * n > buffer.capacity()) potentials->flush(buffer);
       const std::size_t first_slot = buffer.position();
@@ -376,13 +349,8 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       // SB3 _on_step: target update and exploration schedule.
       if (++n_calls % target_every == 0) agent.update_target();
       exploration_rate = dqn_exploration_rate(c, static_cast<double>(num_timesteps) / c.total_timesteps);
-      // Periodic evaluations (SB3 EvalCallback: before this phase's
-      // training); the one at the end of the run is left to the final
-      // evaluation below, so that it is of the final network.
-      if (num_timesteps >= next_eval && num_timesteps < c.total_timesteps) {
-        evaluate();
-        next_eval += c.eval_freq;
-      }
+      // Periodic evaluations: before this phase's training.
+      if (log.evaluation_due(num_timesteps)) evaluate();
     }
     if (potentials) potentials->flush(buffer);  // the phase's potentials, before any sampling
     // SB3 train(): after learning_starts.
@@ -394,16 +362,11 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       }
       curves.updates += steps;
     }
-    if (seconds_since_start() - last_report >= 1.0) {
-      last_report = seconds_since_start();
-      report();
-    }
+    log.phase_done(num_timesteps);
   }
   // The final evaluation, after the last training phase: of the network the run returns (and saves).
   evaluate();
-  curves.steps = num_timesteps;
-  curves.wall_time = seconds_since_start();
-  report();
+  log.finish(num_timesteps);
   return run;
 }
 
