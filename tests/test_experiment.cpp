@@ -102,7 +102,6 @@ class ExperimentTest : public ::testing::Test {
   void check_flop_limit();
   void check_resume_in_process();
   void check_resume_after_kill();
-  void check_mpi_ranks_write_the_same_file();
   static void TearDownTestSuite() {
     std::error_code ignored;
     fs::remove_all(*dir_, ignored);
@@ -541,6 +540,22 @@ void ExperimentTest::check_resume_in_process() {
   EXPECT_EQ(file.root().attr_int("resumed_runs"), static_cast<std::int64_t>(kept));
   EXPECT_EQ(compute_flop_limit((*dir_ / "resumed.h5").string(), 100.0).resumed_runs, static_cast<std::int64_t>(kept));
 
+  // Every run is saved now. A share (an MPI rank of a launch with another
+  // rank count) loads only its own runs from them, runs nothing, and leaves
+  // the others Pending: share 1 of 3 owns the 5 runs of source 1.
+  std::vector<std::size_t> totals;
+  const auto shared = run_experiment(*grid_, 1, [&](const ExperimentProgress& p) { totals.push_back(p.total); }, ckpt,
+                                     RunShare{1, 3});
+  EXPECT_EQ(totals, std::vector<std::size_t>(5, 5));
+  for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
+    const bool owned = grid_->runs[i].source_run == 1;
+    EXPECT_EQ(shared[i].status, owned ? RunOutcome::Status::Complete : RunOutcome::Status::Pending) << i;
+    EXPECT_EQ(shared[i].resumed, owned) << i;
+    if (owned) {
+      EXPECT_EQ(shared[i].curves.evals.back().returns, (*outcomes_)[i].curves.evals.back().returns) << i;
+    }
+  }
+
   GridConfig edited = parse_grid_config(grid_->text + "# edited\n", "edited.toml");
   expect_error<std::runtime_error>([&] { run_experiment(edited, 1, {}, ckpt); }, {"ckpt/run_", "another grid", "grid_hash"});
 
@@ -555,10 +570,14 @@ void ExperimentTest::check_resume_in_process() {
 }
 
 // The CLI killed (SIGKILL) after its first checkpoint, then run again with
-// the same command, writes the file an uninterrupted run writes, says how
+// the same arguments, writes the file an uninterrupted run writes, says how
 // many runs came from checkpoints and removes them once every run is done.
+// Built with MPI, the second run is spread over 3 MPI ranks (4 sources: rank
+// 0 owns two), so this also checks that a grid over ranks, resumed with
+// another rank count than it was stopped with, writes the same file.
 void ExperimentTest::check_resume_after_kill() {
-  const std::string command = cli(*dir_, "experiment tiny.toml --out killed.h5 --jobs 1 --quiet");
+  const std::string args = " experiment tiny.toml --out killed.h5 --jobs 1 --quiet";
+  const std::string command = cli(*dir_, args);
   const fs::path ckpt = *dir_ / "killed.h5.runs";
   const auto r = run_command(command + " & pid=$!; "
                              "while [ ! -e " + shell_quote(ckpt.string()) + "/run_0.h5 ]; do "
@@ -567,8 +586,16 @@ void ExperimentTest::check_resume_after_kill() {
   ASSERT_NE(r.output.find("exit=137"), std::string::npos) << "killed before it finished: " << r.output;
   ASSERT_FALSE(fs::exists(*dir_ / "killed.h5"));
   ASSERT_TRUE(fs::exists(ckpt / "run_0.h5"));
-  const auto again = run_command(command);
+  const bool mpi = !std::string(QSHAPE_MPIEXEC).empty();
+  if (!mpi) std::printf("(built without MPI: resuming in one process)\n");
+  const auto again = run_command(mpi ? "cd " + shell_quote(dir_->string()) + " && " + shell_quote(QSHAPE_MPIEXEC) +
+                                           " -n 3 " + shell_quote(QSHAPE_CLI_PATH) + args
+                                     : command);
   ASSERT_EQ(again.exit_code, 0) << again.output;
+  if (mpi) {
+    EXPECT_NE(again.output.find(" with 1 jobs x 3 ranks ("), std::string::npos) << again.output;
+    EXPECT_EQ(h5::File::open(*dir_ / "killed.h5").root().attr_int("jobs"), 3);  // every worker of every rank
+  }
   std::size_t from = 0;
   const auto at = again.output.find(" from checkpoints)");
   ASSERT_NE(at, std::string::npos) << again.output;
@@ -578,29 +605,6 @@ void ExperimentTest::check_resume_after_kill() {
   EXPECT_FALSE(fs::exists(ckpt));
   if (!python_with_h5py().empty()) {
     const auto same = compare_results_files(*dir_, *dir_ / "jobs2.h5", *dir_ / "killed.h5");
-    EXPECT_EQ(same.exit_code, 0) << same.output;
-  }
-}
-
-// The grid spread over 3 MPI ranks (4 sources: rank 0 gets two of them,
-// ranks 1 and 2 one each) writes the file one process writes, and cleans up
-// its checkpoints.
-void ExperimentTest::check_mpi_ranks_write_the_same_file() {
-  if (std::string(QSHAPE_MPIEXEC).empty()) {
-    std::printf("(skipped: built without MPI)\n");
-    return;
-  }
-  const auto r = run_command("cd " + shell_quote(dir_->string()) + " && " + shell_quote(QSHAPE_MPIEXEC) + " -n 3 " +
-                             shell_quote(QSHAPE_CLI_PATH) + " experiment tiny.toml --out mpi.h5 --jobs 1 --quiet");
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("mpi.h5: 20 runs in "), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find(" with 1 jobs x 3 ranks (0 from checkpoints), 20 complete"), std::string::npos) << r.output;
-  EXPECT_FALSE(fs::exists(*dir_ / "mpi.h5.runs"));
-  const auto root = h5::File::open(*dir_ / "mpi.h5").root();
-  EXPECT_EQ(root.attr_int("jobs"), 3);  // every worker of every rank: the FLOP limit's divisor
-  EXPECT_EQ(root.attr_int("resumed_runs"), 0);
-  if (!python_with_h5py().empty()) {
-    const auto same = compare_results_files(*dir_, *dir_ / "jobs2.h5", *dir_ / "mpi.h5");
     EXPECT_EQ(same.exit_code, 0) << same.output;
   }
 }
@@ -642,12 +646,8 @@ TEST_F(ExperimentTest, TinyGridEndToEnd) {
     check_resume_in_process();
   }
   {
-    SCOPED_TRACE("resume after kill -9");
+    SCOPED_TRACE("resume after kill -9 (over MPI ranks)");
     check_resume_after_kill();
-  }
-  {
-    SCOPED_TRACE("spread over MPI ranks");
-    check_mpi_ranks_write_the_same_file();
   }
 }
 
