@@ -382,6 +382,15 @@ TEST_F(ExperimentTest, ABadGridFailsBeforeRunningAndWritesNothing) {
   const auto missing = run_command(cli(*dir_, "experiment tiny.toml --out nowhere/results.h5"));
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("--out 'nowhere/results.h5'"), std::string::npos) << missing.output;
+  // So is a launch by a launcher whose ranks this MPI cannot see (each copy
+  // would run the whole grid into the same file).
+  const auto foreign = run_command("cd " + shell_quote(dir.string()) + " && OMPI_COMM_WORLD_SIZE=2 " +
+                                   shell_quote(QSHAPE_CLI_PATH) + " experiment ../tiny.toml --out foreign.h5");
+  EXPECT_EQ(foreign.exit_code, 1) << foreign.output;
+  EXPECT_NE(foreign.output.find("launched as one of 2 processes (OMPI_COMM_WORLD_SIZE=2)"), std::string::npos)
+      << foreign.output;
+  EXPECT_FALSE(fs::exists(dir / "foreign.h5"));
+  EXPECT_FALSE(fs::exists(dir / "foreign.h5.runs"));
 }
 
 void ExperimentTest::check_report() {

@@ -132,6 +132,7 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
 
 void run(const ExperimentOptions& o) {
   const MpiWorld world;
+  world.check_launcher();
   if (world.size() == 1) return run_on(o, world);
   try {
     run_on(o, world);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <stdexcept>
+#include <string>
 
 #include <unistd.h>
 
@@ -32,6 +33,23 @@ MpiWorld::MpiWorld() {
   check(MPI_Comm_rank(MPI_COMM_WORLD, &rank_), "MPI_Comm_rank");
   check(MPI_Comm_size(MPI_COMM_WORLD, &size_), "MPI_Comm_size");
 #endif
+}
+
+void MpiWorld::check_launcher() const {
+  // A launcher this build cannot talk to (another MPI's mpiexec, srun
+  // without a matching PMI, any launcher of a build without MPI) starts R
+  // copies that each see a world of one: every copy would run the whole grid
+  // into the same files. The launchers' own variables give that away.
+  if (size_ > 1) return;
+  for (const char* variable : {"PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "SLURM_STEP_NUM_TASKS"}) {
+    const char* value = std::getenv(variable);
+    if (value != nullptr && std::atoi(value) > 1)
+      throw std::runtime_error(std::string("launched as one of ") + value + " processes (" + variable + "=" + value +
+                               ") but this process's MPI world has one rank: " +
+                               (QSHAPE_MPI ? "this qshape's MPI (MPICH) is not the launcher's; launch it with "
+                                             "MPICH's mpiexec"
+                                           : "this qshape was built without MPI (QSHAPE_MPI=OFF)"));
+  }
 }
 
 MpiWorld::~MpiWorld() {

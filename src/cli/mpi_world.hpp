@@ -17,6 +17,10 @@ class MpiWorld {
   MpiWorld(const MpiWorld&) = delete;
   MpiWorld& operator=(const MpiWorld&) = delete;
 
+  // Throws if a launcher started several copies of this process but MPI
+  // sees each alone (a launcher of another MPI, or a build without MPI).
+  void check_launcher() const;
+
   int rank() const { return rank_; }
   int size() const { return size_; }
 
