@@ -66,8 +66,10 @@ source_steps = 1000
 target_steps = 600
 )";
 
-std::string cli(const fs::path& dir, const std::string& args) {
-  return "cd " + shell_quote(dir.string()) + " && " + shell_quote(QSHAPE_CLI_PATH) + " " + args;
+// The CLI run in `dir` with `args`, behind `launcher` if given (an
+// environment assignment, an mpiexec command line; ending in a space).
+std::string cli(const fs::path& dir, const std::string& args, const std::string& launcher = "") {
+  return "cd " + shell_quote(dir.string()) + " && " + launcher + shell_quote(QSHAPE_CLI_PATH) + " " + args;
 }
 
 // A directory for the suite; run_grid() runs the grid once per process:
@@ -384,8 +386,7 @@ TEST_F(ExperimentTest, ABadGridFailsBeforeRunningAndWritesNothing) {
   EXPECT_NE(missing.output.find("--out 'nowhere/results.h5'"), std::string::npos) << missing.output;
   // So is a launch by a launcher whose ranks this MPI cannot see (each copy
   // would run the whole grid into the same file).
-  const auto foreign = run_command("cd " + shell_quote(dir.string()) + " && OMPI_COMM_WORLD_SIZE=2 " +
-                                   shell_quote(QSHAPE_CLI_PATH) + " experiment ../tiny.toml --out foreign.h5");
+  const auto foreign = run_command(cli(dir, "experiment ../tiny.toml --out foreign.h5", "OMPI_COMM_WORLD_SIZE=2 "));
   EXPECT_EQ(foreign.exit_code, 1) << foreign.output;
   EXPECT_NE(foreign.output.find("launched as one of 2 processes (OMPI_COMM_WORLD_SIZE=2)"), std::string::npos)
       << foreign.output;
@@ -585,7 +586,7 @@ void ExperimentTest::check_resume_in_process() {
 // 0 owns two), so this also checks that a grid over ranks, resumed with
 // another rank count than it was stopped with, writes the same file.
 void ExperimentTest::check_resume_after_kill() {
-  const std::string args = " experiment tiny.toml --out killed.h5 --jobs 1 --quiet";
+  const std::string args = "experiment tiny.toml --out killed.h5 --jobs 1 --quiet";
   const std::string command = cli(*dir_, args);
   const fs::path ckpt = *dir_ / "killed.h5.runs";
   const auto r = run_command(command + " & pid=$!; "
@@ -597,9 +598,7 @@ void ExperimentTest::check_resume_after_kill() {
   ASSERT_TRUE(fs::exists(ckpt / "run_0.h5"));
   const bool mpi = !std::string(QSHAPE_MPIEXEC).empty();
   if (!mpi) std::printf("(built without MPI: resuming in one process)\n");
-  const auto again = run_command(mpi ? "cd " + shell_quote(dir_->string()) + " && " + shell_quote(QSHAPE_MPIEXEC) +
-                                           " -n 3 " + shell_quote(QSHAPE_CLI_PATH) + args
-                                     : command);
+  const auto again = run_command(mpi ? cli(*dir_, args, shell_quote(QSHAPE_MPIEXEC) + " -n 3 ") : command);
   ASSERT_EQ(again.exit_code, 0) << again.output;
   if (mpi) {
     EXPECT_NE(again.output.find(" with 1 jobs x 3 ranks ("), std::string::npos) << again.output;

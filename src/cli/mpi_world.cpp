@@ -58,12 +58,6 @@ MpiWorld::~MpiWorld() {
 #endif
 }
 
-void MpiWorld::barrier() const {
-#if QSHAPE_MPI
-  check(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
-#endif
-}
-
 double MpiWorld::sum(double value) const {
 #if QSHAPE_MPI
   double total = 0;

@@ -24,7 +24,6 @@ class MpiWorld {
   int rank() const { return rank_; }
   int size() const { return size_; }
 
-  void barrier() const;
   // Every rank gets the sum over the ranks.
   double sum(double value) const;
   // Every rank gets, entry by entry, the maximum over the ranks (all the
