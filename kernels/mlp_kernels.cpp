@@ -161,7 +161,8 @@ inline __mmask16 lanes(Index rows) {
 }
 
 struct TileArgs {
-  const float* a;  // A(ic, pc)
+  const float* a;  // A(ic, pc), columns lda apart
+  Index lda;
   const float* b;  // B(pc, jc)
   float* c;        // C(ic, jc)
   const float* bias;  // bias + ic or null
@@ -195,7 +196,7 @@ void tile(const Gemm& g, const TileArgs& t) {
 #pragma GCC unroll 4
       for (int v = 0; v < MV; ++v) acc[n][v] = _mm512_fmadd_ps(av[v], bv, acc[n][v]);
     }
-    a += g.lda;
+    a += t.lda;
     b += g.rsb;
   }
   if (t.finish) {
@@ -244,9 +245,47 @@ constexpr std::array<std::array<TileFn, kNr>, kMv> kTiles = {
     tile_row<1>(std::make_integer_sequence<int, kNr>{}), tile_row<2>(std::make_integer_sequence<int, kNr>{}),
     tile_row<3>(std::make_integer_sequence<int, kNr>{}), tile_row<4>(std::make_integer_sequence<int, kNr>{})};
 
+// Per-thread scratch (grows, never shrinks; 64-byte aligned, so that a
+// column starting on a multiple of 16 floats loads without splitting cache
+// lines). Slot 0 holds transposed weights, slot 1 packed panels of A.
+float* scratch(std::size_t n, int slot = 0) {
+  thread_local std::array<Column<float>, 2> buffers;
+  Column<float>& buffer = buffers[static_cast<std::size_t>(slot)];
+  if (buffer.size() < n) buffer.resize(n);
+  return buffer.data();
+}
+
+// When lda is not a multiple of 16, each block of kc columns of A is first
+// copied into aligned panels (64 x kc each, columns 64 floats apart), column
+// by column, so that A is read in memory order: otherwise most column loads
+// of the tiles straddle two cache lines (a 300-row weight matrix: 3 of every
+// 4 columns), and the tiles that first touch a panel wait on its scattered
+// cache misses. The copy is reused by every column tile, so it pays from two
+// tiles on (TD3 at [400, 300]: 10% off the whole run).
+bool pack_a(const Gemm& g) { return g.lda % 16 != 0 && g.n > kNr; }
+
+// panels[p * kMr * kc + k * kMr + r] = A(64 p + r, pc + k) for rows < m
+// (rows past m in the last vector are zeros; vectors past the last one of the
+// last panel are not written, and its tiles do not read them).
+void pack_panels(float* panels, const Gemm& g, Index pc, Index kc) {
+  const Index full = g.m / 16, tail = g.m % 16;
+  for (Index k = 0; k < kc; ++k) {
+    const float* col = g.a + (pc + k) * g.lda;
+    for (Index v = 0; v < full; ++v)
+      _mm512_store_ps(panels + (v / kMv) * kMr * kc + k * kMr + (v % kMv) * 16, _mm512_loadu_ps(col + 16 * v));
+    if (tail > 0)
+      _mm512_store_ps(panels + (full / kMv) * kMr * kc + k * kMr + (full % kMv) * 16,
+                      _mm512_maskz_loadu_ps(lanes(tail), col + 16 * full));
+  }
+}
+
 void gemm(const Gemm& g) {
+  const bool pack = pack_a(g);
+  const Index panel_count = (g.m + kMr - 1) / kMr;
+  float* panels = pack ? scratch(static_cast<std::size_t>(panel_count * kMr * kKc), 1) : nullptr;
   for (Index pc = 0; pc < g.k; pc += kKc) {
     const Index kc = std::min(kKc, g.k - pc);
+    if (pack) pack_panels(panels, g, pc, kc);
     TileArgs t{};
     t.kc = kc;
     t.load_c = pc > 0 || g.accumulate;
@@ -255,7 +294,13 @@ void gemm(const Gemm& g) {
       const Index rows = std::min(kMr, g.m - ic);
       const Index mv = (rows + 15) / 16;
       t.tail = lanes(rows - 16 * (mv - 1));
-      t.a = g.a + ic + pc * g.lda;
+      if (pack) {
+        t.a = panels + (ic / kMr) * kMr * kc;
+        t.lda = kMr;
+      } else {
+        t.a = g.a + ic + pc * g.lda;
+        t.lda = g.lda;
+      }
       t.bias = (t.finish && g.bias != nullptr) ? g.bias + ic : nullptr;
       const auto& row = kTiles[static_cast<std::size_t>(mv - 1)];
       for (Index jc = 0, nr = 0; jc < g.n; jc += nr) {
@@ -271,15 +316,6 @@ void gemm(const Gemm& g) {
       }
     }
   }
-}
-
-// Per-thread scratch for transposed copies (grows, never shrinks; 64-byte
-// aligned, so that a column starting on a multiple of 16 floats loads
-// without splitting cache lines).
-float* scratch(std::size_t n) {
-  thread_local Column<float> buffer;
-  if (buffer.size() < n) buffer.resize(n);
-  return buffer.data();
 }
 
 // Thin forward (MI <= 4 output rows): y(i, j) = <W(i, :), x(:, j)> + b(i),
