@@ -1,6 +1,7 @@
 // Fast MLP kernels. Single precision on AVX-512 takes hand-written blocked
-// micro-kernels (avx512:: below): no packing, the weight columns are read in
-// place, bias + ReLU (or the ReLU-backward mask) are applied to the
+// micro-kernels (avx512:: below): the left operand's columns are read in
+// place when they are 64-byte aligned and copied into aligned panels
+// otherwise, bias + ReLU (or the ReLU-backward mask) are applied to the
 // accumulators before the one store of each output tile. Otherwise (double,
 // or a build without AVX-512) Eigen GEMM for the products (GEMV rows for thin
 // layers; single-threaded, see EIGEN_DONT_PARALLELIZE in CMakeLists.txt), one
