@@ -262,7 +262,9 @@ float* scratch(std::size_t n, int slot = 0) {
 // of the tiles straddle two cache lines (a 300-row weight matrix: 3 of every
 // 4 columns), and the tiles that first touch a panel wait on its scattered
 // cache misses. The copy is reused by every column tile, so it pays from two
-// tiles on (TD3 at [400, 300]: 10% off the whole run).
+// tiles on. A TD3 run at [400, 300] alone is 10% faster for it; with both
+// cores busy, where the two runs share the host's L3 and memory, no gain was
+// measurable (bench/README.md).
 bool pack_a(const Gemm& g) { return g.lda % 16 != 0 && g.n > kNr; }
 
 // panels[p * kMr * kc + k * kMr + r] = A(64 p + r, pc + k) for rows < m
