@@ -18,6 +18,7 @@
 #include <map>
 #include <sstream>
 #include <string>
+#include <mutex>
 #include <thread>
 #include <tuple>
 #include <vector>
@@ -259,7 +260,8 @@ datasets = curves = summaries = attrs = 0
 for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
     # Timings and how the grid was run (the machine's measurements only where the CLI made them).
-    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops", "grid_cpu_time", "host_steal_time", "cpus"}
+    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops", "gemm_samples", "gemm_gflops_min",
+           "gemm_gflops_max", "grid_cpu_time", "host_steal_time", "cpus"}
     assert sorted(set(oa.attrs) - how) == sorted(set(ob.attrs) - how), name
     for k in oa.attrs:
         if k in how:
@@ -437,11 +439,19 @@ void ExperimentTest::check_flop_limit() {
   EXPECT_DOUBLE_EQ(c.update_flops, expected);
   EXPECT_EQ(c.jobs, 2);
   EXPECT_GT(c.wall_time, 0.0);
-  // The CLI measured the GEMM rate as the grid ran; the limit uses it.
-  const double measured = h5::File::open(*dir_ / "jobs2.h5").root().attr_double("gemm_gflops");
+  // The CLI measured the GEMM rate as the grid ran; the limit uses it. It
+  // is the mean of at least one sample per job at the start and at the end
+  // (this grid is too short for samples between runs, 30 s apart).
+  const auto root = h5::File::open(*dir_ / "jobs2.h5").root();
+  const double measured = root.attr_double("gemm_gflops");
   EXPECT_GT(measured, 0.0);
   EXPECT_TRUE(c.gemm_from_grid);
   EXPECT_EQ(c.gemm_gflops, measured);
+  EXPECT_GE(c.gemm_samples, 4);
+  EXPECT_EQ(c.gemm_samples, root.attr_int("gemm_samples"));
+  EXPECT_GT(c.gemm_gflops_min, 0.0);
+  EXPECT_LE(c.gemm_gflops_min, measured);
+  EXPECT_GE(c.gemm_gflops_max, measured);
   EXPECT_EQ(c.gemm_gflops_now, 100.0);
   EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (measured * 1e9 * 2));
   // What the machine gave the grid: CPU time no more than its CPUs had in
@@ -457,6 +467,7 @@ void ExperimentTest::check_flop_limit() {
   print_compute_report(printed, c);
   EXPECT_NE(printed.str().find("CPU time: "), std::string::npos) << printed.str();
   EXPECT_NE(printed.str().find(" per job = "), std::string::npos) << printed.str();
+  EXPECT_NE(printed.str().find(std::to_string(c.gemm_samples) + " samples"), std::string::npos) << printed.str();
   // A file without a measured rate (written in-process) uses the rate given,
   // and has no CPU or steal times to show.
   const ComputeReport given = compute_flop_limit((*dir_ / "jobs1.h5").string(), 100.0);
@@ -529,15 +540,23 @@ void ExperimentTest::check_resume_in_process() {
   std::ofstream(ckpt / ("run_" + std::to_string(lost_source) + ".h5.tmp.12345")) << "half a file";
 
   std::vector<std::string> reported;
+  std::mutex between_lock;
+  std::vector<std::size_t> between_runs;  // the worker, each time one is about to take a run
   const auto resumed = run_experiment(*grid_, 2, [&](const ExperimentProgress& p) {
     reported.push_back(p.last->id + (p.last_outcome->resumed ? " resumed" : " ran"));
-  }, ckpt);
+  }, ckpt, {}, [&](std::size_t worker) {
+    std::lock_guard guard(between_lock);
+    between_runs.push_back(worker);
+  });
   expect_same_outcomes(*grid_, resumed, *outcomes_);
   std::size_t kept = 0;
   for (std::size_t i = 0; i < keep.size(); ++i) {
     EXPECT_EQ(resumed[i].resumed, keep[i]) << grid_->runs[i].id;
     kept += keep[i];
   }
+  // Once before each run that ran, none for the loaded ones; workers 0 and 1.
+  EXPECT_EQ(between_runs.size(), keep.size() - kept);
+  for (std::size_t worker : between_runs) EXPECT_LT(worker, 2u);
   ASSERT_EQ(reported.size(), grid_->runs.size());
   for (std::size_t k = 0; k < reported.size(); ++k)  // loaded runs are reported first
     EXPECT_EQ(reported[k].ends_with(" resumed"), k < kept) << reported[k];

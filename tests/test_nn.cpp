@@ -10,6 +10,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #if defined(__SSE__)
@@ -718,6 +719,39 @@ TEST(NnBench, ActorCriticUpdateCountsFlopsWithTheActorUpdateAmortised) {
   EXPECT_TRUE(std::isfinite(td3.last_critic_loss()));
   EXPECT_NE(td3.name().find("td3_update actor/critic [8, 5] batch 4"), std::string::npos);
   EXPECT_THROW(qshape::ActorCriticUpdateBench("td3", {8}, 0), std::invalid_argument);
+}
+
+// The GEMM rate sampled through a grid (results.h5 gemm_gflops): each worker
+// samples at most once per interval, and the summary is over every sample.
+TEST(NnBench, GemmSamplerSamplesEachWorkerAtMostOncePerInterval) {
+  qshape::GemmSampler every_time(2, 0.0, 0.001, 64);
+  std::thread other([&] {
+    for (int i = 0; i < 5; ++i) every_time.between_runs(1);
+  });
+  for (int i = 0; i < 3; ++i) every_time.between_runs(0);
+  other.join();
+  const auto all = every_time.summary();
+  EXPECT_EQ(all.count, 8u);
+  EXPECT_GT(all.min, 0.0);
+  EXPECT_LE(all.min, all.mean);
+  EXPECT_LE(all.mean, all.max);
+
+  qshape::GemmSampler hourly(1, 3600.0, 0.001, 64);
+  hourly.between_runs(0);  // the interval has not passed since construction
+  EXPECT_EQ(hourly.summary().count, 0u);
+  EXPECT_EQ(hourly.summary().mean, 0.0);
+  hourly.add({10.0, 20.0, 60.0});
+  const auto added = hourly.summary();
+  EXPECT_EQ(added.count, 3u);
+  EXPECT_DOUBLE_EQ(added.mean, 30.0);
+  EXPECT_EQ(added.min, 10.0);
+  EXPECT_EQ(added.max, 60.0);
+
+  EXPECT_THROW(hourly.between_runs(1), std::out_of_range);
+  EXPECT_THROW(qshape::GemmSampler(0), std::invalid_argument);
+  EXPECT_THROW(qshape::GemmSampler(1, -1.0), std::invalid_argument);
+  EXPECT_THROW(qshape::GemmSampler(1, 30.0, 0.05, 0), std::invalid_argument);
+  EXPECT_EQ(qshape::concurrent_gemm_gflops(2, 64).size(), 2u);
 }
 
 // The clocks the grid runner records (results.h5 grid_cpu_time,

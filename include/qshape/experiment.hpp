@@ -59,6 +59,7 @@ struct ExperimentProgress {
   const RunOutcome* last_outcome = nullptr;
 };
 using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
+using BetweenRunsFn = std::function<void(std::size_t worker)>;
 
 // One process's share of a grid spread over `count` processes (MPI ranks),
 // by source: the runs of source i (the source and every target that learns
@@ -85,8 +86,13 @@ struct RunShare {
 //
 // With a `share`, only the runs it owns are run (or loaded); the others stay
 // Pending, and progress counts only the owned ones.
+//
+// `between_runs(w)` is called by worker w (0 <= w < min(jobs, runs)) before
+// each run it takes, outside any lock: the CLI samples the machine's GEMM
+// rate there (GemmSampler).
 std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress = {},
-                                       const std::filesystem::path& checkpoint_dir = {}, const RunShare& share = {});
+                                       const std::filesystem::path& checkpoint_dir = {}, const RunShare& share = {},
+                                       const BetweenRunsFn& between_runs = {});
 
 // How long a grid took and what the machine gave it while it ran: root
 // attributes of results.h5 (docs/results_layout.md), none of which the
@@ -94,7 +100,11 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
 struct GridTiming {
   double wall_time = 0;    // seconds for the whole grid
   int jobs = 1;
-  double gemm_gflops = 0;  // single-thread GEMM rate with `jobs` GEMMs at once, as the grid started and ended
+  // Single-thread GEMM rate (GFLOP/s) sampled as the grid ran (GemmSampler):
+  // the mean, lowest and highest of `gemm_samples` samples.
+  double gemm_gflops = 0;
+  double gemm_gflops_min = 0, gemm_gflops_max = 0;
+  std::int64_t gemm_samples = 0;
   double cpu_time = -1;    // CPU seconds (user + system) the process got while the grid ran
   double steal_time = -1;  // seconds the host took from the machine's CPUs meanwhile (host_steal_seconds)
   int cpus = 0;            // the machine's CPUs (the steal time is summed over them)

@@ -28,6 +28,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -50,9 +51,9 @@ double actor_critic_update_flops(const std::vector<Eigen::Index>& actor_sizes,
 // measured now: the median of `repetitions` timings of at least 0.2 s each.
 double gemm_gflops_now(Eigen::Index n = 1024, int repetitions = 3);
 // The same rate with `threads` single-thread GEMMs running at once, one per
-// thread (the machine's own limit for that many single-threaded jobs): the
-// mean over the threads of gemm_gflops_now(n, repetitions).
-double concurrent_gemm_gflops(int threads, Eigen::Index n = 1024, int repetitions = 1);
+// thread (the machine's own limit for that many single-threaded jobs):
+// gemm_gflops_now(n, repetitions) of each thread, in thread order.
+std::vector<double> concurrent_gemm_gflops(int threads, Eigen::Index n = 1024, int repetitions = 1);
 
 // CPU seconds consumed so far by the calling thread. The benchmarks time
 // with it rather than the wall clock, so that a busy shared machine
@@ -162,6 +163,42 @@ class GemmBench {
   Eigen::Index n_;
   Eigen::MatrixXf a_, b_, c_;  // n x n each
   std::string name_;
+};
+
+// The single-thread GEMM rate sampled all through a long parallel job (an
+// experiment grid), so that a limit computed from it follows a shared
+// machine's drift rather than its state at two moments. Each worker calls
+// between_runs(w) before each of its runs; at most once per
+// `interval_seconds` per worker, that times a GEMM of n x n x n for at least
+// `sample_seconds` of the worker's CPU time while the other workers go on
+// with their runs. Thread-safe for distinct workers.
+class GemmSampler {
+ public:
+  struct Summary {
+    std::size_t count = 0;
+    double mean = 0, min = 0, max = 0;  // GFLOP/s; 0 when count is 0
+  };
+
+  GemmSampler(std::size_t workers, double interval_seconds = 30.0, double sample_seconds = 0.05,
+              Eigen::Index n = 1024);
+  ~GemmSampler();
+  GemmSampler(const GemmSampler&) = delete;
+  GemmSampler& operator=(const GemmSampler&) = delete;
+
+  // Worker `worker` (< workers) is between two runs: samples if its last
+  // sample (or the sampler's construction) is `interval_seconds` ago.
+  void between_runs(std::size_t worker);
+  // Adds rates measured elsewhere (the grid's start and end).
+  void add(const std::vector<double>& gflops);
+  Summary summary() const;
+
+ private:
+  struct Worker;
+  double interval_seconds_, sample_seconds_;
+  Eigen::Index n_;
+  std::vector<std::unique_ptr<Worker>> workers_;  // each touched only by its worker
+  mutable std::mutex lock_;                       // guards samples_
+  std::vector<double> samples_;
 };
 
 struct NnBenchOptions {

@@ -150,6 +150,11 @@ struct ComputeReport {
   double gemm_gflops = 0;     // single-thread GEMM rate the limit is computed with
   double gemm_gflops_now = 0;    // the rate measured by the caller now (shown beside a stored one)
   bool gemm_from_grid = false;   // gemm_gflops is the rate the grid measured as it ran (root gemm_gflops)
+  // How many samples that rate is the mean of, and their range (root
+  // gemm_samples, gemm_gflops_min, gemm_gflops_max; 0 in files written
+  // before they were sampled through the grid).
+  std::int64_t gemm_samples = 0;
+  double gemm_gflops_min = 0, gemm_gflops_max = 0;
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
   double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
   std::int64_t resumed_runs = 0;  // runs loaded from checkpoints, not timed in wall_time

@@ -75,14 +75,18 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   const ExperimentProgressFn progress =
       o.quiet ? ExperimentProgressFn{} : [rank](const ExperimentProgress& p) { print_progress(p, rank); };
 
-  // The machine's own limit, as the grid starts and ends (shared machines
-  // drift): `jobs` single-thread GEMMs at once, about 0.2 s each time. And
-  // what the runs got of it: the process's CPU time and the time the host
-  // took from the machine's CPUs (steal) while the grid ran.
-  const double gemm_start = concurrent_gemm_gflops(o.jobs);
+  // The machine's own limit, sampled all through the grid (shared machines
+  // drift): `jobs` single-thread GEMMs at once as it starts and as it ends
+  // (about 0.2 s each time), and between runs a 0.05 s GEMM on each worker
+  // at most every 30 s (under 0.2% of the workers' time). And what the runs
+  // got of it: the process's CPU time and the time the host took from the
+  // machine's CPUs (steal) while the grid ran.
+  GemmSampler gemm(static_cast<std::size_t>(o.jobs));
+  gemm.add(concurrent_gemm_gflops(o.jobs));
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_seconds(), steal_start = host_steal_seconds();
-  auto outcomes = run_experiment(grid, o.jobs, progress, checkpoints, RunShare{world.rank(), world.size()});
+  auto outcomes = run_experiment(grid, o.jobs, progress, checkpoints, RunShare{world.rank(), world.size()},
+                                 [&gemm](std::size_t worker) { gemm.between_runs(worker); });
   if (distributed) {
     // Collective, so it returns once every rank has its runs saved.
     std::vector<std::uint8_t> resumed(grid.runs.size());
@@ -99,10 +103,15 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double cpu_end = process_cpu_seconds(), steal_end = host_steal_seconds();
-  const double gemm_end = concurrent_gemm_gflops(o.jobs);
+  gemm.add(concurrent_gemm_gflops(o.jobs));
+  const GemmSampler::Summary rates = gemm.summary();
+  const double samples = world.sum(static_cast<double>(rates.count));
   GridTiming timing{.wall_time = wall,
                     .jobs = o.jobs * world.size(),
-                    .gemm_gflops = world.sum(0.5 * (gemm_start + gemm_end)) / world.size(),
+                    .gemm_gflops = world.sum(rates.mean * static_cast<double>(rates.count)) / samples,
+                    .gemm_gflops_min = world.min(rates.min),
+                    .gemm_gflops_max = world.max(rates.max),
+                    .gemm_samples = static_cast<std::int64_t>(samples),
                     .cpu_time = world.sum(cpu_end - cpu_start),
                     .steal_time = -1,
                     .cpus = 0};
@@ -117,8 +126,10 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
       resumed += outcome.resumed;
     }
     std::printf("%s: %zu runs in %.1f s with %d jobs x %d ranks (%zu from checkpoints), %zu complete, %zu failed or "
-                "skipped\n", o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed,
-                outcomes.size() - bad, bad);
+                "skipped; single-thread GEMM %.1f GFLOP/s per job (%lld samples, %.1f to %.1f)\n",
+                o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed, outcomes.size() - bad, bad,
+                timing.gemm_gflops, static_cast<long long>(timing.gemm_samples), timing.gemm_gflops_min,
+                timing.gemm_gflops_max);
     // results.h5 now holds everything the checkpoints held; they are kept
     // only while some run is still to be done (running the grid again redoes those).
     if (bad == 0) remove_run_checkpoints(checkpoints);

@@ -68,6 +68,18 @@ double MpiWorld::sum(double value) const {
 #endif
 }
 
+double MpiWorld::min(double value) const { return -max(-value); }
+
+double MpiWorld::max(double value) const {
+#if QSHAPE_MPI
+  double greatest = 0;
+  check(MPI_Allreduce(&value, &greatest, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD), "MPI_Allreduce");
+  return greatest;
+#else
+  return value;
+#endif
+}
+
 void MpiWorld::max_each(std::vector<std::uint8_t>& values) const {
 #if QSHAPE_MPI
   check(MPI_Allreduce(MPI_IN_PLACE, values.data(), static_cast<int>(values.size()), MPI_UINT8_T, MPI_MAX,

@@ -26,6 +26,9 @@ class MpiWorld {
 
   // Every rank gets the sum over the ranks.
   double sum(double value) const;
+  // Every rank gets the least / the greatest value over the ranks.
+  double min(double value) const;
+  double max(double value) const;
   // Every rank gets, entry by entry, the maximum over the ranks (all the
   // same length).
   void max_each(std::vector<std::uint8_t>& values) const;

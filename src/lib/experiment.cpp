@@ -115,7 +115,8 @@ std::string status_name(RunOutcome::Status status) {
 }
 
 std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const ExperimentProgressFn& progress,
-                                       const std::filesystem::path& checkpoint_dir, const RunShare& share) {
+                                       const std::filesystem::path& checkpoint_dir, const RunShare& share,
+                                       const BetweenRunsFn& between_runs) {
   if (jobs < 1) throw std::invalid_argument("jobs must be at least 1, got " + std::to_string(jobs));
   if (share.count < 1 || share.index < 0 || share.index >= share.count)
     throw std::invalid_argument("run share " + std::to_string(share.index) + " of " + std::to_string(share.count) +
@@ -204,17 +205,20 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
   // Results do not depend on the order: each run is a pure function of its
   // settings, seed and source.
   std::atomic<std::size_t> next{0};
-  const auto worker = [&] {
+  const auto worker = [&](std::size_t w) {
     const int saved = omp_get_max_threads();
     omp_set_num_threads(1);  // this thread's OpenMP regions (env batches) stay on it
-    for (std::size_t k = next++; k < grid.runs.size(); k = next++)
-      if (!finished[k]) execute(k);  // (only loaded checkpoints and other shares' runs are finished yet)
+    for (std::size_t k = next++; k < grid.runs.size(); k = next++) {
+      if (finished[k]) continue;  // (only loaded checkpoints and other shares' runs are finished yet)
+      if (between_runs) between_runs(w);
+      execute(k);
+    }
     omp_set_num_threads(saved);  // the calling thread works too: leave its setting as it was
   };
   const auto workers = std::min<std::size_t>(static_cast<std::size_t>(jobs), grid.runs.size());
   std::vector<std::thread> threads;
-  for (std::size_t w = 1; w < workers; ++w) threads.emplace_back(worker);
-  if (workers > 0) worker();
+  for (std::size_t w = 1; w < workers; ++w) threads.emplace_back(worker, w);
+  if (workers > 0) worker(0);
   for (auto& t : threads) t.join();
   return outcomes;
 }

@@ -1,6 +1,7 @@
 #include "qshape/nn_bench.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <ctime>
 #include <fstream>
 #include <memory>
@@ -217,14 +218,62 @@ double gemm_gflops_now(Eigen::Index n, int repetitions) {
   return gemm.flops() / median(seconds) * 1e-9;
 }
 
-double concurrent_gemm_gflops(int threads, Eigen::Index n, int repetitions) {
+std::vector<double> concurrent_gemm_gflops(int threads, Eigen::Index n, int repetitions) {
   const auto count = static_cast<std::size_t>(std::max(threads, 1));
   std::vector<double> rates(count);
   std::vector<std::thread> others;
   for (std::size_t t = 1; t < count; ++t) others.emplace_back([&, t] { rates[t] = gemm_gflops_now(n, repetitions); });
   rates[0] = gemm_gflops_now(n, repetitions);
   for (auto& t : others) t.join();
-  return std::accumulate(rates.begin(), rates.end(), 0.0) / static_cast<double>(count);
+  return rates;
+}
+
+struct GemmSampler::Worker {
+  std::chrono::steady_clock::time_point last_sample;
+  std::unique_ptr<GemmBench> gemm;  // made at the worker's first sample (12 MB at n = 1024)
+};
+
+GemmSampler::GemmSampler(std::size_t workers, double interval_seconds, double sample_seconds, Eigen::Index n)
+    : interval_seconds_(interval_seconds), sample_seconds_(sample_seconds), n_(n) {
+  if (workers < 1 || !(interval_seconds >= 0) || !(sample_seconds >= 0) || n < 1)
+    throw std::invalid_argument("GemmSampler: " + std::to_string(workers) + " workers (>= 1), interval " +
+                                std::to_string(interval_seconds) + " s and sample " + std::to_string(sample_seconds) +
+                                " s (>= 0), size " + std::to_string(n) + " (>= 1)");
+  const auto now = std::chrono::steady_clock::now();
+  for (std::size_t w = 0; w < workers; ++w) workers_.push_back(std::make_unique<Worker>(Worker{now, nullptr}));
+}
+
+GemmSampler::~GemmSampler() = default;
+
+void GemmSampler::between_runs(std::size_t worker) {
+  if (worker >= workers_.size())
+    throw std::out_of_range("GemmSampler: worker " + std::to_string(worker) + " of " +
+                            std::to_string(workers_.size()));
+  Worker& w = *workers_[worker];
+  const auto now = std::chrono::steady_clock::now();
+  if (std::chrono::duration<double>(now - w.last_sample).count() < interval_seconds_) return;
+  if (!w.gemm) w.gemm = std::make_unique<GemmBench>(n_);
+  const double gflops = w.gemm->flops() / seconds_per_call(*w.gemm, sample_seconds_) * 1e-9;
+  w.last_sample = std::chrono::steady_clock::now();
+  std::lock_guard guard(lock_);
+  samples_.push_back(gflops);
+}
+
+void GemmSampler::add(const std::vector<double>& gflops) {
+  std::lock_guard guard(lock_);
+  samples_.insert(samples_.end(), gflops.begin(), gflops.end());
+}
+
+GemmSampler::Summary GemmSampler::summary() const {
+  std::lock_guard guard(lock_);
+  Summary s;
+  s.count = samples_.size();
+  if (s.count == 0) return s;
+  s.mean = std::accumulate(samples_.begin(), samples_.end(), 0.0) / static_cast<double>(s.count);
+  const auto [low, high] = std::minmax_element(samples_.begin(), samples_.end());
+  s.min = *low;
+  s.max = *high;
+  return s;
 }
 
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {

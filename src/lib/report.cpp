@@ -487,6 +487,11 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now
   compute.gemm_gflops_now = gemm_gflops_now;
   compute.gemm_from_grid = root.has_attr("gemm_gflops");
   compute.gemm_gflops = compute.gemm_from_grid ? root.attr_double("gemm_gflops") : gemm_gflops_now;
+  if (compute.gemm_from_grid && root.has_attr("gemm_samples")) {
+    compute.gemm_samples = root.attr_int("gemm_samples");
+    compute.gemm_gflops_min = root.attr_double("gemm_gflops_min");
+    compute.gemm_gflops_max = root.attr_double("gemm_gflops_max");
+  }
   if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
   if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
   if (root.has_attr("resumed_runs")) compute.resumed_runs = root.attr_int("resumed_runs");
@@ -521,8 +526,14 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
     out << line;
     return;
   }
-  char rate[160];
-  if (c.gemm_from_grid)
+  char rate[200];
+  if (c.gemm_from_grid && c.gemm_samples > 0)
+    std::snprintf(rate, sizeof rate,
+                  "single-thread GEMM %.1f GFLOP/s per job while the grid ran (mean of %lld samples, %.1f to %.1f; "
+                  "%.1f now)",
+                  c.gemm_gflops, static_cast<long long>(c.gemm_samples), c.gemm_gflops_min, c.gemm_gflops_max,
+                  c.gemm_gflops_now);
+  else if (c.gemm_from_grid)
     std::snprintf(rate, sizeof rate, "single-thread GEMM %.1f GFLOP/s per job while the grid ran (%.1f now)",
                   c.gemm_gflops, c.gemm_gflops_now);
   else
