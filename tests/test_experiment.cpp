@@ -19,6 +19,7 @@
 #include <sstream>
 #include <string>
 #include <mutex>
+#include <set>
 #include <thread>
 #include <tuple>
 #include <vector>
@@ -254,14 +255,14 @@ def items(f):
     return out
 
 a, b = (h5py.File(p, "r") for p in sys.argv[1:3])
-ia, ib = items(a), items(b)
+# The machine's GEMM samples (written by the CLI only) are timings too.
+ia, ib = ({k: v for k, v in items(f).items() if not k.startswith("gemm_samples")} for f in (a, b))
 assert sorted(ia) == sorted(ib), set(ia) ^ set(ib)
 datasets = curves = summaries = attrs = 0
 for name in [""] + sorted(ia):
     oa, ob = (a, b) if name == "" else (ia[name], ib[name])
     # Timings and how the grid was run (the machine's measurements only where the CLI made them).
-    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops", "gemm_samples", "gemm_gflops_min",
-           "gemm_gflops_max", "grid_cpu_time", "host_steal_time", "cpus"}
+    how = {"wall_time", "grid_wall_time", "jobs", "resumed_runs", "gemm_gflops", "grid_cpu_time", "host_steal_time", "cpus"}
     assert sorted(set(oa.attrs) - how) == sorted(set(ob.attrs) - how), name
     for k in oa.attrs:
         if k in how:
@@ -439,19 +440,30 @@ void ExperimentTest::check_flop_limit() {
   EXPECT_DOUBLE_EQ(c.update_flops, expected);
   EXPECT_EQ(c.jobs, 2);
   EXPECT_GT(c.wall_time, 0.0);
-  // The CLI measured the GEMM rate as the grid ran; the limit uses it. It
-  // is the mean of at least one sample per job at the start and at the end
-  // (this grid is too short for samples between runs, 30 s apart).
+  // The CLI measured the GEMM rate as the grid ran; the limit uses it: the
+  // time average of the samples it stored, one per job at the start and at
+  // the end at least (this grid is shorter than the 30 s between samples).
   const auto root = h5::File::open(*dir_ / "jobs2.h5").root();
   const double measured = root.attr_double("gemm_gflops");
   EXPECT_GT(measured, 0.0);
   EXPECT_TRUE(c.gemm_from_grid);
   EXPECT_EQ(c.gemm_gflops, measured);
-  EXPECT_GE(c.gemm_samples, 4);
-  EXPECT_EQ(c.gemm_samples, root.attr_int("gemm_samples"));
-  EXPECT_GT(c.gemm_gflops_min, 0.0);
-  EXPECT_LE(c.gemm_gflops_min, measured);
-  EXPECT_GE(c.gemm_gflops_max, measured);
+  const auto time = root.read_1d<double>("gemm_samples/time");
+  const auto worker = root.read_1d<std::int64_t>("gemm_samples/worker");
+  const auto gflops = root.read_1d<double>("gemm_samples/gflops");
+  ASSERT_GE(time.size(), 4u);
+  ASSERT_EQ(worker.size(), time.size());
+  ASSERT_EQ(gflops.size(), time.size());
+  std::vector<GemmSample> samples;
+  for (std::size_t i = 0; i < time.size(); ++i) {
+    EXPECT_TRUE(worker[i] == 0 || worker[i] == 1) << i;
+    EXPECT_GE(time[i], 0.0) << i;
+    samples.push_back({time[i], worker[i], gflops[i]});
+  }
+  EXPECT_DOUBLE_EQ(measured, time_averaged_gflops(samples));
+  EXPECT_EQ(c.gemm_samples, static_cast<std::int64_t>(time.size()));
+  EXPECT_EQ(c.gemm_gflops_min, *std::min_element(gflops.begin(), gflops.end()));
+  EXPECT_EQ(c.gemm_gflops_max, *std::max_element(gflops.begin(), gflops.end()));
   EXPECT_EQ(c.gemm_gflops_now, 100.0);
   EXPECT_DOUBLE_EQ(c.limit_seconds(), expected / (measured * 1e9 * 2));
   // What the machine gave the grid: CPU time no more than its CPUs had in
@@ -621,7 +633,11 @@ void ExperimentTest::check_resume_after_kill() {
   ASSERT_EQ(again.exit_code, 0) << again.output;
   if (mpi) {
     EXPECT_NE(again.output.find(" with 1 jobs x 3 ranks ("), std::string::npos) << again.output;
-    EXPECT_EQ(h5::File::open(*dir_ / "killed.h5").root().attr_int("jobs"), 3);  // every worker of every rank
+    const auto root = h5::File::open(*dir_ / "killed.h5").root();
+    EXPECT_EQ(root.attr_int("jobs"), 3);  // every worker of every rank
+    // Every rank's GEMM samples, gathered: its start and end ones at least.
+    const auto workers = root.read_1d<std::int64_t>("gemm_samples/worker");
+    EXPECT_EQ(std::set<std::int64_t>(workers.begin(), workers.end()), (std::set<std::int64_t>{0, 1, 2}));
   }
   std::size_t from = 0;
   const auto at = again.output.find(" from checkpoints)");

@@ -721,8 +721,8 @@ TEST(NnBench, ActorCriticUpdateCountsFlopsWithTheActorUpdateAmortised) {
   EXPECT_THROW(qshape::ActorCriticUpdateBench("td3", {8}, 0), std::invalid_argument);
 }
 
-// The GEMM rate sampled through a grid (results.h5 gemm_gflops): each worker
-// samples at most once per interval, and the summary is over every sample.
+// The GEMM rate sampled through a grid (results.h5 gemm_gflops and
+// /gemm_samples): each worker samples at most once per interval.
 TEST(NnBench, GemmSamplerSamplesEachWorkerAtMostOncePerInterval) {
   qshape::GemmSampler every_time(2, 0.0, 0.001, 64);
   std::thread other([&] {
@@ -730,28 +730,49 @@ TEST(NnBench, GemmSamplerSamplesEachWorkerAtMostOncePerInterval) {
   });
   for (int i = 0; i < 3; ++i) every_time.between_runs(0);
   other.join();
-  const auto all = every_time.summary();
-  EXPECT_EQ(all.count, 8u);
-  EXPECT_GT(all.min, 0.0);
-  EXPECT_LE(all.min, all.mean);
-  EXPECT_LE(all.mean, all.max);
+  const auto samples = every_time.samples();
+  ASSERT_EQ(samples.size(), 8u);
+  std::vector<double> last(2, 0.0);
+  std::vector<int> count(2, 0);
+  for (const auto& s : samples) {
+    ASSERT_TRUE(s.worker == 0 || s.worker == 1);
+    EXPECT_GT(s.gflops, 0.0);
+    EXPECT_GE(s.time, last[static_cast<std::size_t>(s.worker)]);  // in the order each worker took them
+    last[static_cast<std::size_t>(s.worker)] = s.time;
+    ++count[static_cast<std::size_t>(s.worker)];
+  }
+  EXPECT_EQ(count, (std::vector<int>{3, 5}));
 
-  qshape::GemmSampler hourly(1, 3600.0, 0.001, 64);
+  qshape::GemmSampler hourly(2, 3600.0, 0.001, 64);
   hourly.between_runs(0);  // the interval has not passed since construction
-  EXPECT_EQ(hourly.summary().count, 0u);
-  EXPECT_EQ(hourly.summary().mean, 0.0);
-  hourly.add({10.0, 20.0, 60.0});
-  const auto added = hourly.summary();
-  EXPECT_EQ(added.count, 3u);
-  EXPECT_DOUBLE_EQ(added.mean, 30.0);
-  EXPECT_EQ(added.min, 10.0);
-  EXPECT_EQ(added.max, 60.0);
+  EXPECT_TRUE(hourly.samples().empty());
+  hourly.add_all({10.0, 20.0});
+  const auto added = hourly.samples();
+  ASSERT_EQ(added.size(), 2u);
+  EXPECT_EQ(added[1].worker, 1);
+  EXPECT_EQ(added[1].gflops, 20.0);
+  EXPECT_EQ(added[0].time, added[1].time);
 
-  EXPECT_THROW(hourly.between_runs(1), std::out_of_range);
+  EXPECT_THROW(hourly.between_runs(2), std::out_of_range);
+  EXPECT_THROW(hourly.add_all({1.0, 2.0, 3.0}), std::invalid_argument);
   EXPECT_THROW(qshape::GemmSampler(0), std::invalid_argument);
   EXPECT_THROW(qshape::GemmSampler(1, -1.0), std::invalid_argument);
   EXPECT_THROW(qshape::GemmSampler(1, 30.0, 0.05, 0), std::invalid_argument);
   EXPECT_EQ(qshape::concurrent_gemm_gflops(2, 64).size(), 2u);
+}
+
+// Hand-computed: worker 0 at 100, 200, 100 GFLOP/s at 0, 10 and 40 s
+// averages (10 * 150 + 30 * 150) / 40 = 150 over time (the plain mean of its
+// samples would be 133.3); worker 1, one sample, 50: the mean over workers is 100.
+TEST(NnBench, TimeAveragedGflopsWeighsSamplesByTheTimeTheyCover) {
+  using qshape::GemmSample;
+  EXPECT_EQ(qshape::time_averaged_gflops({}), 0.0);
+  const std::vector<GemmSample> samples{{40, 0, 100}, {0, 1, 50}, {0, 0, 100}, {10, 0, 200}};  // any order
+  EXPECT_DOUBLE_EQ(qshape::time_averaged_gflops(samples), 100.0);
+  // Samples all at one moment (a grid shorter than the interval): their mean.
+  EXPECT_DOUBLE_EQ(qshape::time_averaged_gflops({{5, 0, 90}, {5, 0, 110}, {5, 1, 70}}), 85.0);
+  // A long stretch at one rate outweighs a short one at another.
+  EXPECT_DOUBLE_EQ(qshape::time_averaged_gflops({{0, 0, 100}, {90, 0, 100}, {100, 0, 0}}), 95.0);
 }
 
 // The clocks the grid runner records (results.h5 grid_cpu_time,

@@ -21,6 +21,7 @@
 
 #include "qshape/experiment_config.hpp"
 #include "qshape/mlp.hpp"
+#include "qshape/nn_bench.hpp"
 #include "qshape/source_model.hpp"
 #include "qshape/training.hpp"
 #include "qshape/z_file.hpp"
@@ -100,11 +101,10 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
 struct GridTiming {
   double wall_time = 0;    // seconds for the whole grid
   int jobs = 1;
-  // Single-thread GEMM rate (GFLOP/s) sampled as the grid ran (GemmSampler):
-  // the mean, lowest and highest of `gemm_samples` samples.
+  // Single-thread GEMM rate (GFLOP/s) as the grid ran: the time average
+  // (time_averaged_gflops) of the samples (GemmSampler).
   double gemm_gflops = 0;
-  double gemm_gflops_min = 0, gemm_gflops_max = 0;
-  std::int64_t gemm_samples = 0;
+  std::vector<GemmSample> gemm_samples;
   double cpu_time = -1;    // CPU seconds (user + system) the process got while the grid ran
   double steal_time = -1;  // seconds the host took from the machine's CPUs meanwhile (host_steal_seconds)
   int cpus = 0;            // the machine's CPUs (the steal time is summed over them)

@@ -26,6 +26,7 @@
 // updates are not counted.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -165,20 +166,26 @@ class GemmBench {
   std::string name_;
 };
 
-// The single-thread GEMM rate sampled all through a long parallel job (an
-// experiment grid), so that a limit computed from it follows a shared
-// machine's drift rather than its state at two moments. Each worker calls
-// between_runs(w) before each of its runs; at most once per
-// `interval_seconds` per worker, that times a GEMM of n x n x n for at least
-// `sample_seconds` of the worker's CPU time while the other workers go on
-// with their runs. Thread-safe for distinct workers.
+// One GEMM rate sample of a long parallel job (an experiment grid).
+struct GemmSample {
+  double time = 0;          // seconds since the job started
+  std::int64_t worker = 0;  // the worker that measured it
+  double gflops = 0;        // its single-thread GEMM rate
+};
+
+// The job's GEMM rate as a time average: each worker's samples joined by
+// straight lines over the time between its first and last (one sample: its
+// value), then the mean over the workers. 0 if there are no samples.
+double time_averaged_gflops(const std::vector<GemmSample>& samples);
+
+// Samples the single-thread GEMM rate all through a long parallel job, so
+// that a limit computed from it follows a shared machine's drift rather than
+// its state at two moments. Each worker calls between_runs(w) before each of
+// its runs; at most once per `interval_seconds` per worker, that times a GEMM
+// of n x n x n for at least `sample_seconds` of the worker's CPU time while
+// the other workers go on with theirs. Thread-safe for distinct workers.
 class GemmSampler {
  public:
-  struct Summary {
-    std::size_t count = 0;
-    double mean = 0, min = 0, max = 0;  // GFLOP/s; 0 when count is 0
-  };
-
   GemmSampler(std::size_t workers, double interval_seconds = 30.0, double sample_seconds = 0.05,
               Eigen::Index n = 1024);
   ~GemmSampler();
@@ -188,17 +195,22 @@ class GemmSampler {
   // Worker `worker` (< workers) is between two runs: samples if its last
   // sample (or the sampler's construction) is `interval_seconds` ago.
   void between_runs(std::size_t worker);
-  // Adds rates measured elsewhere (the grid's start and end).
-  void add(const std::vector<double>& gflops);
-  Summary summary() const;
+  // Rates that workers 0, 1, ... measured together just now, one each
+  // (concurrent_gemm_gflops as the job starts and ends).
+  void add_all(const std::vector<double>& gflops);
+  // Every sample so far, times since the sampler's construction, in the
+  // order taken.
+  std::vector<GemmSample> samples() const;
 
  private:
   struct Worker;
+  double seconds_since_start() const;
+  std::chrono::steady_clock::time_point start_;
   double interval_seconds_, sample_seconds_;
   Eigen::Index n_;
   std::vector<std::unique_ptr<Worker>> workers_;  // each touched only by its worker
   mutable std::mutex lock_;                       // guards samples_
-  std::vector<double> samples_;
+  std::vector<GemmSample> samples_;
 };
 
 struct NnBenchOptions {

@@ -150,9 +150,9 @@ struct ComputeReport {
   double gemm_gflops = 0;     // single-thread GEMM rate the limit is computed with
   double gemm_gflops_now = 0;    // the rate measured by the caller now (shown beside a stored one)
   bool gemm_from_grid = false;   // gemm_gflops is the rate the grid measured as it ran (root gemm_gflops)
-  // How many samples that rate is the mean of, and their range (root
-  // gemm_samples, gemm_gflops_min, gemm_gflops_max; 0 in files written
-  // before they were sampled through the grid).
+  // How many samples that rate is the time average of, and their range
+  // (/gemm_samples/gflops; 0 in files written before it was sampled
+  // through the grid).
   std::int64_t gemm_samples = 0;
   double gemm_gflops_min = 0, gemm_gflops_max = 0;
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)

@@ -57,6 +57,19 @@ double steal_over_machines(const MpiWorld& world, double steal, int& cpus) {
   return world.sum(first_on_machine ? steal : 0);
 }
 
+// Every rank's GEMM samples, on every rank; worker w of rank r becomes
+// worker r * jobs + w.
+std::vector<GemmSample> gemm_samples_over_ranks(const MpiWorld& world, const std::vector<GemmSample>& mine, int jobs) {
+  std::vector<double> flat;
+  for (const auto& s : mine)
+    flat.insert(flat.end(), {s.time, static_cast<double>(world.rank() * jobs + s.worker), s.gflops});
+  const std::vector<double> all = world.gather_all(flat);
+  std::vector<GemmSample> samples;
+  for (std::size_t i = 0; i + 2 < all.size(); i += 3)
+    samples.push_back({all[i], static_cast<std::int64_t>(all[i + 1]), all[i + 2]});
+  return samples;
+}
+
 // One process, or one MPI rank of a launch: rank r runs the runs of the
 // sources r, r + N, ... (RunShare) and saves them in the checkpoint
 // directory, which must be one the ranks share (a shared filesystem across
@@ -82,7 +95,7 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   // got of it: the process's CPU time and the time the host took from the
   // machine's CPUs (steal) while the grid ran.
   GemmSampler gemm(static_cast<std::size_t>(o.jobs));
-  gemm.add(concurrent_gemm_gflops(o.jobs));
+  gemm.add_all(concurrent_gemm_gflops(o.jobs));
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_seconds(), steal_start = host_steal_seconds();
   auto outcomes = run_experiment(grid, o.jobs, progress, checkpoints, RunShare{world.rank(), world.size()},
@@ -103,15 +116,12 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double cpu_end = process_cpu_seconds(), steal_end = host_steal_seconds();
-  gemm.add(concurrent_gemm_gflops(o.jobs));
-  const GemmSampler::Summary rates = gemm.summary();
-  const double samples = world.sum(static_cast<double>(rates.count));
+  gemm.add_all(concurrent_gemm_gflops(o.jobs));
+  const std::vector<GemmSample> samples = gemm_samples_over_ranks(world, gemm.samples(), o.jobs);
   GridTiming timing{.wall_time = wall,
                     .jobs = o.jobs * world.size(),
-                    .gemm_gflops = world.sum(rates.mean * static_cast<double>(rates.count)) / samples,
-                    .gemm_gflops_min = world.min(rates.min),
-                    .gemm_gflops_max = world.max(rates.max),
-                    .gemm_samples = static_cast<std::int64_t>(samples),
+                    .gemm_gflops = time_averaged_gflops(samples),
+                    .gemm_samples = samples,
                     .cpu_time = world.sum(cpu_end - cpu_start),
                     .steal_time = -1,
                     .cpus = 0};
@@ -126,10 +136,9 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
       resumed += outcome.resumed;
     }
     std::printf("%s: %zu runs in %.1f s with %d jobs x %d ranks (%zu from checkpoints), %zu complete, %zu failed or "
-                "skipped; single-thread GEMM %.1f GFLOP/s per job (%lld samples, %.1f to %.1f)\n",
+                "skipped; single-thread GEMM %.1f GFLOP/s per job (%zu samples)\n",
                 o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed, outcomes.size() - bad, bad,
-                timing.gemm_gflops, static_cast<long long>(timing.gemm_samples), timing.gemm_gflops_min,
-                timing.gemm_gflops_max);
+                timing.gemm_gflops, samples.size());
     // results.h5 now holds everything the checkpoints held; they are kept
     // only while some run is still to be done (running the grid again redoes those).
     if (bad == 0) remove_run_checkpoints(checkpoints);

@@ -68,18 +68,6 @@ double MpiWorld::sum(double value) const {
 #endif
 }
 
-double MpiWorld::min(double value) const { return -max(-value); }
-
-double MpiWorld::max(double value) const {
-#if QSHAPE_MPI
-  double greatest = 0;
-  check(MPI_Allreduce(&value, &greatest, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD), "MPI_Allreduce");
-  return greatest;
-#else
-  return value;
-#endif
-}
-
 void MpiWorld::max_each(std::vector<std::uint8_t>& values) const {
 #if QSHAPE_MPI
   check(MPI_Allreduce(MPI_IN_PLACE, values.data(), static_cast<int>(values.size()), MPI_UINT8_T, MPI_MAX,
@@ -107,6 +95,26 @@ std::vector<std::string> MpiWorld::gather_all(const std::string& text) const {
   std::vector<std::string> texts;
   for (int r = 0; r < size_; ++r) texts.emplace_back(all.data() + kTextBytes * static_cast<std::size_t>(r));
   return texts;
+}
+
+std::vector<double> MpiWorld::gather_all(const std::vector<double>& values) const {
+#if QSHAPE_MPI
+  const int mine = static_cast<int>(values.size());
+  std::vector<int> counts(static_cast<std::size_t>(size_)), offsets(static_cast<std::size_t>(size_));
+  check(MPI_Allgather(&mine, 1, MPI_INT, counts.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
+  int total = 0;
+  for (std::size_t r = 0; r < counts.size(); ++r) {
+    offsets[r] = total;
+    total += counts[r];
+  }
+  std::vector<double> all(static_cast<std::size_t>(total));
+  check(MPI_Allgatherv(values.data(), mine, MPI_DOUBLE, all.data(), counts.data(), offsets.data(), MPI_DOUBLE,
+                       MPI_COMM_WORLD),
+        "MPI_Allgatherv");
+  return all;
+#else
+  return values;
+#endif
 }
 
 std::string MpiWorld::processor_name() const {

@@ -26,14 +26,13 @@ class MpiWorld {
 
   // Every rank gets the sum over the ranks.
   double sum(double value) const;
-  // Every rank gets the least / the greatest value over the ranks.
-  double min(double value) const;
-  double max(double value) const;
   // Every rank gets, entry by entry, the maximum over the ranks (all the
   // same length).
   void max_each(std::vector<std::uint8_t>& values) const;
   // Every rank gets each rank's `text` (each at most 255 bytes), by rank.
   std::vector<std::string> gather_all(const std::string& text) const;
+  // Every rank gets each rank's `values` (any length), one after the other by rank.
+  std::vector<double> gather_all(const std::vector<double>& values) const;
   // This machine's name, as MPI reports it (the host name without MPI).
   std::string processor_name() const;
   // Ends every rank at once with exit code `code` (one rank's error would

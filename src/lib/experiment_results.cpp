@@ -70,13 +70,20 @@ void write_experiment_results(const std::string& path, const GridConfig& grid, c
   write_results_header(root, grid.name, grid.text);
   root.set_attr_double("grid_wall_time", timing.wall_time);
   root.set_attr_int("jobs", timing.jobs);
-  if (timing.gemm_gflops > 0) {
-    root.set_attr_double("gemm_gflops", timing.gemm_gflops);
-    if (timing.gemm_samples > 0) {
-      root.set_attr_int("gemm_samples", timing.gemm_samples);
-      root.set_attr_double("gemm_gflops_min", timing.gemm_gflops_min);
-      root.set_attr_double("gemm_gflops_max", timing.gemm_gflops_max);
+  if (timing.gemm_gflops > 0) root.set_attr_double("gemm_gflops", timing.gemm_gflops);
+  if (!timing.gemm_samples.empty()) {
+    const std::size_t n = timing.gemm_samples.size();
+    std::vector<double> time(n), gflops(n);
+    std::vector<std::int64_t> worker(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      time[i] = timing.gemm_samples[i].time;
+      worker[i] = timing.gemm_samples[i].worker;
+      gflops[i] = timing.gemm_samples[i].gflops;
     }
+    const auto samples = root.create_group("gemm_samples");
+    samples.write<double>("time", time);
+    samples.write<std::int64_t>("worker", worker);
+    samples.write<double>("gflops", gflops);
   }
   if (timing.cpu_time >= 0) root.set_attr_double("grid_cpu_time", timing.cpu_time);
   if (timing.steal_time >= 0 && timing.cpus > 0) {

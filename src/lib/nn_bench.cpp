@@ -4,6 +4,7 @@
 #include <chrono>
 #include <ctime>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <numeric>
 #include <stdexcept>
@@ -228,52 +229,75 @@ std::vector<double> concurrent_gemm_gflops(int threads, Eigen::Index n, int repe
   return rates;
 }
 
+double time_averaged_gflops(const std::vector<GemmSample>& samples) {
+  std::map<std::int64_t, std::vector<GemmSample>> by_worker;
+  for (const auto& sample : samples) by_worker[sample.worker].push_back(sample);
+  double sum = 0;
+  for (auto& [worker, own] : by_worker) {
+    std::stable_sort(own.begin(), own.end(), [](const auto& a, const auto& b) { return a.time < b.time; });
+    const double span = own.back().time - own.front().time;
+    if (span <= 0) {
+      double mean = 0;
+      for (const auto& sample : own) mean += sample.gflops / static_cast<double>(own.size());
+      sum += mean;
+      continue;
+    }
+    double area = 0;  // trapezoids between consecutive samples
+    for (std::size_t k = 1; k < own.size(); ++k)
+      area += (own[k].time - own[k - 1].time) * 0.5 * (own[k].gflops + own[k - 1].gflops);
+    sum += area / span;
+  }
+  return by_worker.empty() ? 0.0 : sum / static_cast<double>(by_worker.size());
+}
+
 struct GemmSampler::Worker {
-  std::chrono::steady_clock::time_point last_sample;
+  double last_sample = 0;           // seconds since the start
   std::unique_ptr<GemmBench> gemm;  // made at the worker's first sample (12 MB at n = 1024)
 };
 
 GemmSampler::GemmSampler(std::size_t workers, double interval_seconds, double sample_seconds, Eigen::Index n)
-    : interval_seconds_(interval_seconds), sample_seconds_(sample_seconds), n_(n) {
+    : start_(std::chrono::steady_clock::now()),
+      interval_seconds_(interval_seconds),
+      sample_seconds_(sample_seconds),
+      n_(n) {
   if (workers < 1 || !(interval_seconds >= 0) || !(sample_seconds >= 0) || n < 1)
     throw std::invalid_argument("GemmSampler: " + std::to_string(workers) + " workers (>= 1), interval " +
                                 std::to_string(interval_seconds) + " s and sample " + std::to_string(sample_seconds) +
                                 " s (>= 0), size " + std::to_string(n) + " (>= 1)");
-  const auto now = std::chrono::steady_clock::now();
-  for (std::size_t w = 0; w < workers; ++w) workers_.push_back(std::make_unique<Worker>(Worker{now, nullptr}));
+  for (std::size_t w = 0; w < workers; ++w) workers_.push_back(std::make_unique<Worker>());
 }
 
 GemmSampler::~GemmSampler() = default;
+
+double GemmSampler::seconds_since_start() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+}
 
 void GemmSampler::between_runs(std::size_t worker) {
   if (worker >= workers_.size())
     throw std::out_of_range("GemmSampler: worker " + std::to_string(worker) + " of " +
                             std::to_string(workers_.size()));
   Worker& w = *workers_[worker];
-  const auto now = std::chrono::steady_clock::now();
-  if (std::chrono::duration<double>(now - w.last_sample).count() < interval_seconds_) return;
+  if (seconds_since_start() - w.last_sample < interval_seconds_) return;
   if (!w.gemm) w.gemm = std::make_unique<GemmBench>(n_);
   const double gflops = w.gemm->flops() / seconds_per_call(*w.gemm, sample_seconds_) * 1e-9;
-  w.last_sample = std::chrono::steady_clock::now();
+  w.last_sample = seconds_since_start();
   std::lock_guard guard(lock_);
-  samples_.push_back(gflops);
+  samples_.push_back({w.last_sample, static_cast<std::int64_t>(worker), gflops});
 }
 
-void GemmSampler::add(const std::vector<double>& gflops) {
+void GemmSampler::add_all(const std::vector<double>& gflops) {
+  if (gflops.size() > workers_.size())
+    throw std::invalid_argument("GemmSampler::add_all: " + std::to_string(gflops.size()) + " rates for " +
+                                std::to_string(workers_.size()) + " workers");
+  const double now = seconds_since_start();
   std::lock_guard guard(lock_);
-  samples_.insert(samples_.end(), gflops.begin(), gflops.end());
+  for (std::size_t w = 0; w < gflops.size(); ++w) samples_.push_back({now, static_cast<std::int64_t>(w), gflops[w]});
 }
 
-GemmSampler::Summary GemmSampler::summary() const {
+std::vector<GemmSample> GemmSampler::samples() const {
   std::lock_guard guard(lock_);
-  Summary s;
-  s.count = samples_.size();
-  if (s.count == 0) return s;
-  s.mean = std::accumulate(samples_.begin(), samples_.end(), 0.0) / static_cast<double>(s.count);
-  const auto [low, high] = std::minmax_element(samples_.begin(), samples_.end());
-  s.min = *low;
-  s.max = *high;
-  return s;
+  return samples_;
 }
 
 std::vector<NnBenchResult> run_nn_bench(const NnBenchOptions& options) {

@@ -487,10 +487,14 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now
   compute.gemm_gflops_now = gemm_gflops_now;
   compute.gemm_from_grid = root.has_attr("gemm_gflops");
   compute.gemm_gflops = compute.gemm_from_grid ? root.attr_double("gemm_gflops") : gemm_gflops_now;
-  if (compute.gemm_from_grid && root.has_attr("gemm_samples")) {
-    compute.gemm_samples = root.attr_int("gemm_samples");
-    compute.gemm_gflops_min = root.attr_double("gemm_gflops_min");
-    compute.gemm_gflops_max = root.attr_double("gemm_gflops_max");
+  if (compute.gemm_from_grid && root.exists("gemm_samples/gflops")) {
+    const auto rates = root.read_1d<double>("gemm_samples/gflops");
+    compute.gemm_samples = static_cast<std::int64_t>(rates.size());
+    if (!rates.empty()) {
+      const auto [low, high] = std::minmax_element(rates.begin(), rates.end());
+      compute.gemm_gflops_min = *low;
+      compute.gemm_gflops_max = *high;
+    }
   }
   if (root.has_attr("jobs")) compute.jobs = root.attr_int("jobs");
   if (root.has_attr("grid_wall_time")) compute.wall_time = root.attr_double("grid_wall_time");
@@ -529,8 +533,8 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
   char rate[200];
   if (c.gemm_from_grid && c.gemm_samples > 0)
     std::snprintf(rate, sizeof rate,
-                  "single-thread GEMM %.1f GFLOP/s per job while the grid ran (mean of %lld samples, %.1f to %.1f; "
-                  "%.1f now)",
+                  "single-thread GEMM %.1f GFLOP/s per job while the grid ran (time average of %lld samples, %.1f "
+                  "to %.1f; %.1f now)",
                   c.gemm_gflops, static_cast<long long>(c.gemm_samples), c.gemm_gflops_min, c.gemm_gflops_max,
                   c.gemm_gflops_now);
   else if (c.gemm_from_grid)
