@@ -33,7 +33,7 @@ grid_seconds() {  # jobs
 }
 
 one_run() {  # output file
-  "$qshape" train --task pendulum --algo td3 --preset rltools --steps 80000 --seed 0 --out "$1" --quiet
+  "$qshape" train --task pendulum --algo td3 --preset rltools --steps 80000 --seed 0 --out "$1" --quiet > /dev/null
 }
 
 copies_seconds() {  # copies
