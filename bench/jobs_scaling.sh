@@ -11,7 +11,7 @@
 set -euo pipefail
 rounds=${1:-3}
 qshape=$(realpath "${2:-build/qshape}")
-grid=$(realpath "$(dirname "$0")/../data/experiments/quick.toml")
+grid_file=$(realpath "$(dirname "$0")/../data/experiments/quick.toml")
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 cd "$work"
@@ -21,29 +21,29 @@ now() { date +%s.%N; }
 steal() { awk '/^cpu /{print $9}' /proc/stat; }  # ticks (USER_HZ) summed over the CPUs
 ticks=$(getconf CLK_TCK)
 cpus=$(nproc)
-# steal fraction of the CPUs' time between two readings
-steal_share() { python3 -c "print(f'{($2 - $1) / $ticks / ($cpus * $3):.3f}')"; }
-
-grid_seconds() {  # jobs
-  local t0 s0 t1
+# Runs a command; prints its wall seconds and the share of the CPUs' time
+# the host took meanwhile.
+timed() {
+  local s0 t0 t1
   s0=$(steal); t0=$(now)
-  "$qshape" experiment "$grid" --out "q$1.h5" --jobs "$1" --quiet > /dev/null
+  "$@"
   t1=$(now)
-  echo "$(python3 -c "print(f'{$t1 - $t0:.1f}')") $(steal_share "$s0" "$(steal)" "$(python3 -c "print($t1 - $t0)")")"
+  python3 -c "d = $t1 - $t0; print(f'{d:.2f} {($(steal) - $s0) / $ticks / ($cpus * d):.3f}')"
+}
+
+grid() {  # jobs
+  "$qshape" experiment "$grid_file" --out "q$1.h5" --jobs "$1" --quiet > /dev/null
 }
 
 one_run() {  # output file
   "$qshape" train --task pendulum --algo td3 --preset rltools --steps 80000 --seed 0 --out "$1" --quiet > /dev/null
 }
 
-copies_seconds() {  # copies
-  local t0 s0 t1 k
-  s0=$(steal); t0=$(now)
+copies() {  # how many at once
+  local k
   for ((k = 1; k < $1; ++k)); do one_run "copy$k.h5" & done
   one_run copy0.h5
   wait
-  t1=$(now)
-  echo "$(python3 -c "print(f'{$t1 - $t0:.2f}')") $(steal_share "$s0" "$(steal)" "$(python3 -c "print($t1 - $t0)")")"
 }
 
 printf '%-6s %-28s %-28s %-9s %-30s %-30s %-9s %s\n' round "grid jobs 1 (s, steal)" "grid jobs 2 (s, steal)" \
@@ -51,9 +51,9 @@ printf '%-6s %-28s %-28s %-9s %-30s %-30s %-9s %s\n' round "grid jobs 1 (s, stea
 results=()
 for ((r = 1; r <= rounds; ++r)); do
   if ((r % 2)); then
-    g1=$(grid_seconds 1); g2=$(grid_seconds 2); c1=$(copies_seconds 1); c2=$(copies_seconds 2)
+    g1=$(timed grid 1); g2=$(timed grid 2); c1=$(timed copies 1); c2=$(timed copies 2)
   else
-    c2=$(copies_seconds 2); c1=$(copies_seconds 1); g2=$(grid_seconds 2); g1=$(grid_seconds 1)
+    c2=$(timed copies 2); c1=$(timed copies 1); g2=$(timed grid 2); g1=$(timed grid 1)
   fi
   read -r speedup scaling < <(python3 -c "
 g1, g2, c1, c2 = ${g1%% *}, ${g2%% *}, ${c1%% *}, ${c2%% *}

@@ -16,10 +16,10 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <sstream>
-#include <string>
 #include <mutex>
 #include <set>
+#include <sstream>
+#include <string>
 #include <thread>
 #include <tuple>
 #include <vector>
