@@ -131,9 +131,18 @@ using Index = Eigen::Index;
 constexpr int kMv = 4;
 constexpr int kNr = 6;
 constexpr Index kMr = 16 * kMv;
-// The inner index is cut into blocks of kKc, so that the A panel of a tile
-// row (64 x kKc floats, 32 KiB) stays in L1 while the tile row sweeps the columns.
-constexpr Index kKc = 128;
+// The inner index is cut into equal blocks of at most kKcMax (256 in one
+// block, 400 in two of 200). Each block ends with a store of the
+// accumulators that the next block reloads, so fewer blocks mean less
+// traffic; blocks up to 256 (an A panel of up to 64 KiB, beyond L1, served
+// from L2) measured 5-10% faster than the 128 used before on [256, 256] and
+// [400, 300] products (bench/README.md). Blocking does not change the order
+// of the sums: results are bit-identical for any block size.
+constexpr Index kKcMax = 256;
+inline Index inner_block(Index k) {
+  const Index blocks = (k + kKcMax - 1) / kKcMax;
+  return (k + blocks - 1) / blocks;
+}
 
 // C (M x N) [+]= A (M x K) * B (K x N), with
 //   A(m, k) = a[m + k * lda]   (columns of A contiguous: weights, deltas)
@@ -187,6 +196,8 @@ void tile(const Gemm& g, const TileArgs& t) {
       acc[n][v] = t.load_c ? _mm512_maskz_loadu_ps(m[v], t.c + 16 * v + n * g.ldc) : _mm512_setzero_ps();
   const float* a = t.a;
   const float* b = t.b;
+  // Unrolled by 2 (part of the gain above).
+#pragma GCC unroll 2
   for (Index k = 0; k < t.kc; ++k) {
     __m512 av[MV];
 #pragma GCC unroll 4
@@ -285,9 +296,10 @@ void pack_panels(float* panels, const Gemm& g, Index pc, Index kc) {
 void gemm(const Gemm& g) {
   const bool pack = pack_a(g);
   const Index panel_count = (g.m + kMr - 1) / kMr;
-  float* panels = pack ? scratch(static_cast<std::size_t>(panel_count * kMr * kKc), 1) : nullptr;
-  for (Index pc = 0; pc < g.k; pc += kKc) {
-    const Index kc = std::min(kKc, g.k - pc);
+  const Index block = inner_block(g.k);
+  float* panels = pack ? scratch(static_cast<std::size_t>(panel_count * kMr * block), 1) : nullptr;
+  for (Index pc = 0; pc < g.k; pc += block) {
+    const Index kc = std::min(block, g.k - pc);
     if (pack) pack_panels(panels, g, pc, kc);
     TileArgs t{};
     t.kc = kc;

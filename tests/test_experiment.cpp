@@ -475,8 +475,18 @@ void ExperimentTest::check_flop_limit() {
     EXPECT_GE(c.steal_time, 0.0);
     EXPECT_LE(c.steal_time, c.wall_time * static_cast<double>(c.cpus) + 0.01);
   }
+  // The runs' wall times, summed: what the workers spent in runs, which
+  // they cannot exceed.
+  double run_time = 0;
+  const auto runs = root.open_group("runs");
+  for (std::size_t i = 0; i < grid_->runs.size(); ++i)
+    run_time += runs.open_group(std::to_string(i)).attr_double("wall_time");
+  EXPECT_DOUBLE_EQ(c.run_time, run_time);
+  EXPECT_GT(c.run_time, 0.0);
+  EXPECT_LE(c.run_time, c.wall_time * 2 + 0.01);
   std::ostringstream printed;
   print_compute_report(printed, c);
+  EXPECT_NE(printed.str().find("workers busy with runs "), std::string::npos) << printed.str();
   EXPECT_NE(printed.str().find("CPU time: "), std::string::npos) << printed.str();
   EXPECT_NE(printed.str().find(" per job = "), std::string::npos) << printed.str();
   EXPECT_NE(printed.str().find(std::to_string(c.gemm_samples) + " samples"), std::string::npos) << printed.str();

@@ -424,7 +424,8 @@ TEST(MlpKernels, FastMatchesReference) {
 
 // The same at the sizes of the blocked AVX-512 path: more rows than one
 // micro-tile (64) with every vector tail, inner lengths beyond one block of
-// 128 (so partial sums are stored and reloaded), column counts with every
+// 256 (257, 300, 400: partial sums are stored and reloaded), odd block
+// lengths (the tail of the unrolled inner loop), column counts with every
 // tail of the 6-column tile and of the 4-column thin kernel, and operands
 // that are blocks of larger matrices (leading dimension > rows).
 TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {

@@ -512,6 +512,7 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now
     const CellSpec& cell = grid.cells[spec.cell];
     const std::int64_t updates = run.attr_int("updates");
     compute.updates += updates;
+    compute.run_time += run.attr_double("wall_time");
     compute.update_flops += static_cast<double>(updates) *
                             flops_per_update(spec.role == RunRole::Source ? cell.source_config : cell.target_config,
                                              find_task(spec.task, grid.user_tasks));
@@ -548,6 +549,15 @@ void print_compute_report(std::ostream& out, const ComputeReport& c) {
                 static_cast<long long>(c.updates), c.update_flops * 1e-12, rate, static_cast<long long>(c.jobs),
                 c.limit_seconds(), c.wall_time, c.limit_seconds() > 0 ? c.wall_time / c.limit_seconds() : 0.0);
   out << line;
+  // The share of the workers' time spent in runs; the rest is the grid's
+  // serial start and end and the workers left without a run at the tail.
+  // (Loaded runs carry their first wall times, so it would mean nothing.)
+  if (c.resumed_runs == 0) {
+    const double worker_time = c.wall_time * static_cast<double>(c.jobs);
+    std::snprintf(line, sizeof line, "  workers busy with runs %.1f%% of the time (%.1f s of %lld x %.1f s)\n",
+                  100.0 * c.run_time / worker_time, c.run_time, static_cast<long long>(c.jobs), c.wall_time);
+    out << line;
+  }
   // On a shared machine the wall time includes time the runs were ready but
   // the host ran someone else: the CPU time says how much they really got.
   if (c.cpu_time >= 0) {
