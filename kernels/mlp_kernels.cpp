@@ -140,6 +140,7 @@ constexpr Index kMr = 16 * kMv;
 // of the sums: results are bit-identical for any block size.
 constexpr Index kKcMax = 256;
 inline Index inner_block(Index k) {
+  if (k <= kKcMax) return std::max<Index>(k, 1);
   const Index blocks = (k + kKcMax - 1) / kKcMax;
   return (k + blocks - 1) / blocks;
 }
