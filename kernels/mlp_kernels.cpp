@@ -134,10 +134,11 @@ constexpr Index kMr = 16 * kMv;
 // The inner index is cut into equal blocks of at most kKcMax (256 in one
 // block, 400 in two of 200). Each block ends with a store of the
 // accumulators that the next block reloads, so fewer blocks mean less
-// traffic; blocks up to 256 (an A panel of up to 64 KiB, beyond L1, served
-// from L2) measured 5-10% faster than the 128 used before on [256, 256] and
-// [400, 300] products (bench/README.md). Blocking does not change the order
-// of the sums: results are bit-identical for any block size.
+// traffic. Blocks up to 256 (an A panel of up to 64 KiB, more than the
+// 48 KiB L1), with the loop below unrolled by 2, measured 2-10% faster than
+// blocks of 128 on [256, 256] and [400, 300] products (bench/README.md).
+// Blocking does not change the order of the sums: results are bit-identical
+// for any block size.
 constexpr Index kKcMax = 256;
 inline Index inner_block(Index k) {
   if (k <= kKcMax) return std::max<Index>(k, 1);
@@ -197,7 +198,7 @@ void tile(const Gemm& g, const TileArgs& t) {
       acc[n][v] = t.load_c ? _mm512_maskz_loadu_ps(m[v], t.c + 16 * v + n * g.ldc) : _mm512_setzero_ps();
   const float* a = t.a;
   const float* b = t.b;
-  // Unrolled by 2 (part of the gain above).
+  // Unrolled by 2: see kKcMax.
 #pragma GCC unroll 2
   for (Index k = 0; k < t.kc; ++k) {
     __m512 av[MV];
