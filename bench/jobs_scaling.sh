@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The quick grid's --jobs 2 speed-up over --jobs 1, next to what this machine
 # gives two copies of one run at once (the same code, nothing shared: the most
-# any scheduler of ours could reach here), and the time the host took from
-# the CPUs (steal) in each. Rounds alternate the order of the two.
+# any scheduler of ours could reach here), the time the host took from the
+# CPUs (steal) in each, and how busy the jobs-2 grid's runs kept its workers.
+# Rounds alternate the order of the two.
 #
 #   bench/jobs_scaling.sh [ROUNDS] [QSHAPE]    (default 3 rounds, build/qshape)
 #
@@ -35,6 +36,10 @@ grid() {  # jobs
   "$qshape" experiment "$grid_file" --out "q$1.h5" --jobs "$1" --quiet > /dev/null
 }
 
+busy() {  # jobs: the share of the workers' time the grid's runs took
+  "$qshape" report "q$1.h5" --compute | sed -n 's/.*workers busy with runs \([0-9.]*%\).*/\1/p'
+}
+
 one_run() {  # output file
   "$qshape" train --task pendulum --algo td3 --preset rltools --steps 80000 --seed 0 --out "$1" --quiet > /dev/null
 }
@@ -46,8 +51,8 @@ copies() {  # how many at once
   wait
 }
 
-printf '%-6s %-28s %-28s %-9s %-30s %-30s %-9s %s\n' round "grid jobs 1 (s, steal)" "grid jobs 2 (s, steal)" \
-  speed-up "one TD3 run alone (s, steal)" "two copies at once (s, steal)" scaling "grid / scaling"
+printf '%-6s %-28s %-28s %-9s %-12s %-30s %-30s %-9s %s\n' round "grid jobs 1 (s, steal)" "grid jobs 2 (s, steal)" \
+  speed-up "jobs 2 busy" "one TD3 run alone (s, steal)" "two copies at once (s, steal)" scaling "grid / scaling"
 results=()
 for ((r = 1; r <= rounds; ++r)); do
   if ((r % 2)); then
@@ -60,7 +65,8 @@ g1, g2, c1, c2 = ${g1%% *}, ${g2%% *}, ${c1%% *}, ${c2%% *}
 print(f'{g1 / g2:.3f} {2 * c1 / c2:.3f}')")
   ratio=$(python3 -c "print(f'{$speedup / $scaling:.3f}')")
   results+=("$speedup $scaling $ratio")
-  printf '%-6s %-28s %-28s %-9s %-30s %-30s %-9s %s\n' "$r" "$g1" "$g2" "${speedup}x" "$c1" "$c2" "${scaling}x" "$ratio"
+  printf '%-6s %-28s %-28s %-9s %-12s %-30s %-30s %-9s %s\n' "$r" "$g1" "$g2" "${speedup}x" "$(busy 2)" "$c1" "$c2" \
+    "${scaling}x" "$ratio"
 done
 python3 - "${results[@]}" <<'PY'
 import statistics, sys
