@@ -483,7 +483,7 @@ void ExperimentTest::check_flop_limit() {
     run_time += runs.open_group(std::to_string(i)).attr_double("wall_time");
   EXPECT_DOUBLE_EQ(c.run_time, run_time);
   EXPECT_GT(c.run_time, 0.0);
-  EXPECT_LE(c.run_time, c.wall_time * 2 + 0.01);
+  EXPECT_LE(c.run_time, c.wall_time * static_cast<double>(c.jobs) + 0.01);
   std::ostringstream printed;
   print_compute_report(printed, c);
   EXPECT_NE(printed.str().find("workers busy with runs "), std::string::npos) << printed.str();

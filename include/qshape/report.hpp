@@ -158,8 +158,9 @@ struct ComputeReport {
   std::int64_t jobs = 1;      // --jobs the grid ran with (root attribute jobs)
   double wall_time = 0;       // seconds the grid took (root attribute grid_wall_time)
   std::int64_t resumed_runs = 0;  // runs loaded from checkpoints, not timed in wall_time
-  // Wall seconds of the complete runs, summed (run attribute wall_time):
-  // next to jobs * wall_time, how busy the scheduler kept its workers.
+  // Wall seconds of all the runs, summed (run attribute wall_time; failed
+  // runs count, they kept a worker busy): next to jobs * wall_time, how busy
+  // the scheduler kept its workers.
   double run_time = 0;
   // What the machine gave the grid (root attributes grid_cpu_time,
   // host_steal_time and cpus; < 0 or 0 where the file does not record them).

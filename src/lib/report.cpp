@@ -507,12 +507,12 @@ ComputeReport compute_flop_limit(const std::string& path, double gemm_gflops_now
   const auto runs = root.open_group("runs");
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
     const auto run = runs.open_group(std::to_string(i));
+    compute.run_time += run.attr_double("wall_time");  // failed runs kept a worker busy too
     if (run.attr_string("status") != "complete") continue;
     const RunSpec& spec = grid.runs[i];
     const CellSpec& cell = grid.cells[spec.cell];
     const std::int64_t updates = run.attr_int("updates");
     compute.updates += updates;
-    compute.run_time += run.attr_double("wall_time");
     compute.update_flops += static_cast<double>(updates) *
                             flops_per_update(spec.role == RunRole::Source ? cell.source_config : cell.target_config,
                                              find_task(spec.task, grid.user_tasks));
