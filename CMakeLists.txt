@@ -7,6 +7,13 @@ option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
 
+# Rebuilds of unchanged files come from ccache when it is installed.
+find_program(QSHAPE_CCACHE ccache)
+if(QSHAPE_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_C_COMPILER_LAUNCHER ${QSHAPE_CCACHE})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${QSHAPE_CCACHE})
+endif()
+
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()

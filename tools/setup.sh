@@ -8,7 +8,7 @@ build_dir=${1:-build}
 shift || true
 
 packages=(g++ cmake make pkg-config libeigen3-dev libhdf5-dev libcli11-dev libtomlplusplus-dev
-          libgtest-dev libgmock-dev libbenchmark-dev libmpich-dev mpich
+          libgtest-dev libgmock-dev libbenchmark-dev libmpich-dev mpich ccache
           python3 python3-h5py python3-numpy python3-matplotlib)
 missing=()
 for p in "${packages[@]}"; do
