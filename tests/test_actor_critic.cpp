@@ -33,8 +33,8 @@ using testing::threads_in_a_parallel_region;
 using MatrixD = ActorCriticMatrix<double>;
 
 Task pendulum() { return task_by_name("pendulum"); }
-Task restricted() { return task_by_name("pendulum-restricted"); }
-Task disjoint() { return task_by_name("pendulum-disjoint"); }
+Task restricted() { return task_by_name("pendulum-restricted-rescale"); }
+Task disjoint() { return task_by_name("pendulum-disjoint-rescale"); }
 
 bool inside(const ActionSpace& space, double u) {
   for (const auto& in : space.intervals())
@@ -80,13 +80,13 @@ ActorCriticConfig tiny_config(const std::string& algo = "td3") {
 // ---- The scaled-action map ----------------------------------------------------------
 
 TEST(UnitActionMap, OneIntervalIsAffineWithExactEndpoints) {
-  const UnitActionMap full(pendulum().action_space);
+  const UnitActionMap full(pendulum());
   EXPECT_EQ(full.torque(-1), -2.0);
   EXPECT_EQ(full.torque(1), 2.0);
   EXPECT_EQ(full.torque(0), 0.0);
   EXPECT_EQ(full.torque(0.25), 0.5);
   EXPECT_EQ(full.slope(), 2.0);
-  const UnitActionMap half(restricted().action_space);  // [0, 2]
+  const UnitActionMap half(restricted());  // [0, 2]
   EXPECT_EQ(half.torque(-1), 0.0);
   EXPECT_EQ(half.torque(1), 2.0);
   EXPECT_EQ(half.torque(0), 1.0);
@@ -98,7 +98,7 @@ TEST(UnitActionMap, OneIntervalIsAffineWithExactEndpoints) {
 }
 
 TEST(UnitActionMap, DisjointSpaceIsTheConcatenatedLine) {
-  const UnitActionMap map(disjoint().action_space);  // [-2, -1] U [1, 2], L = 2
+  const UnitActionMap map(disjoint());  // [-2, -1] U [1, 2], L = 2
   EXPECT_EQ(map.total_length(), 2.0);
   EXPECT_EQ(map.slope(), 1.0);
   EXPECT_EQ(map.torque(-1), -2.0);
@@ -108,13 +108,14 @@ TEST(UnitActionMap, DisjointSpaceIsTheConcatenatedLine) {
   EXPECT_EQ(map.torque(0), -1.0);  // where the pieces meet: the lower interval's top
   EXPECT_NEAR(map.torque(1e-9), 1.0, 1e-8);
   EXPECT_GE(map.torque(1e-9), 1.0);
-  EXPECT_THROW(UnitActionMap(ActionSpace::discrete({-1, 1})), std::invalid_argument);
+  EXPECT_THROW(UnitActionMap(task_by_name("acrobot")), std::invalid_argument);
 }
 
 TEST(UnitActionMap, MonotoneAndInsideTheSpaceOnAFineGrid) {
   for (const Task& task : {pendulum(), restricted(), disjoint(),
-                           Task{"three", EnvFamily::Pendulum, ActionSpace::continuous({{-2, -1.5}, {0, 0.5}, {1, 2}})}}) {
-    const UnitActionMap map(task.action_space);
+                           Task{"three", EnvFamily::Pendulum, ActionSpace::continuous({{-2, -1.5}, {0, 0.5}, {1, 2}}),
+                                ActionMapKind::Rescale}}) {
+    const UnitActionMap map(task);
     double previous = -std::numeric_limits<double>::infinity();
     for (int i = 0; i <= 20000; ++i) {
       const double y = -1.0 + i / 10000.0;
@@ -133,6 +134,35 @@ TEST(UnitActionMap, MonotoneAndInsideTheSpaceOnAFineGrid) {
     EXPECT_EQ(map.torque(-1), task.action_space.low());
     EXPECT_EQ(map.torque(1), task.action_space.high());
   }
+}
+
+TEST(UnitActionMap, UnitInvertsTorqueOnEveryPiece) {
+  for (const Task& task : {pendulum(), restricted(), disjoint(), task_by_name("pendulum-restricted")}) {
+    const UnitActionMap map(task);
+    for (int i = 0; i <= 200; ++i) {
+      const double y = -1.0 + i / 100.0;
+      if (task.name == "pendulum-disjoint-rescale" && std::abs(y) < 1e-12) continue;  // the meeting point
+      EXPECT_NEAR(map.unit(map.torque(y)), y, 1e-12) << task.name << ": y " << y;
+    }
+  }
+  // Rescale projects a torque outside the space first: 0.2 in [-2, -1] U [1, 2] is 1, y = 0+.
+  EXPECT_NEAR(UnitActionMap(disjoint()).unit(0.2), 0.0, 1e-12);
+  EXPECT_EQ(UnitActionMap(restricted()).unit(-1.5), -1.0);  // [0, 2]: projected to 0
+}
+
+TEST(UnitActionMap, ClipKeepsThePendulumBoxAndLeavesTheClippingToTheEnvironment) {
+  // The paper's restricted Box: the learner commands 2 y in [-2, 2]; the task's
+  // space [0, 2] is where the environment projects the command.
+  const Task task = task_by_name("pendulum-restricted");
+  EXPECT_EQ(task.action_map, ActionMapKind::Clip);
+  const UnitActionMap map(task);
+  EXPECT_EQ(map.torque(-1), -2.0);
+  EXPECT_EQ(map.torque(-0.25), -0.5);
+  EXPECT_EQ(map.torque(0), 0.0);  // the source's "0 N m" stays 0 N m
+  EXPECT_EQ(map.torque(0.5), 1.0);
+  EXPECT_EQ(map.slope(), 2.0);
+  EXPECT_EQ(map.unit(-0.5), -0.25);
+  EXPECT_EQ(task.action_space.project(map.torque(-0.25)), 0.0);  // the dead zone of the clip
 }
 
 // ---- Target policy smoothing -----------------------------------------------------------
@@ -205,11 +235,10 @@ void expect_gradient_matches(Eigen::Map<Eigen::VectorXd> params, const Eigen::Ve
   EXPECT_GT(grads.cwiseAbs().maxCoeff(), 1e-4) << what << ": gradients vanish, the test checks nothing";
 }
 
-TEST(ActorCriticGradients, ActorLossThroughCriticMapAndTanh) {
+TEST(ActorCriticGradients, ActorLossThroughCriticAndTanh) {
   for (const Task& task : {pendulum(), restricted(), disjoint()}) {
-    ActorCriticAgent<double> agent(gradient_config(), 3, task.action_space, 4);
+    ActorCriticAgent<double> agent(gradient_config(), 3, task, 4);
     const MatrixD obs = random_matrix(3, 9, 5, -1.5, 1.5);
-    // Away from the disjoint map's jump at y = 0 (finite differences across it are meaningless).
     MatrixD y(1, obs.cols());
     MlpScratch<double> scratch;
     actor_unit_actions<double>(agent.actor(), obs, y, scratch);
@@ -231,7 +260,7 @@ TEST(ActorCriticGradients, CriticLossOfEveryCritic) {
   for (const std::string algo : {"td3", "ddpg"}) {
     ActorCriticConfig c = gradient_config();
     c.algo = algo;
-    ActorCriticAgent<double> agent(c, 3, pendulum().action_space, 6);
+    ActorCriticAgent<double> agent(c, 3, pendulum(), 6);
     ASSERT_EQ(agent.num_critics(), algo == "td3" ? 2u : 1u);
     const MatrixD obs = random_matrix(3, 8, 7, -1, 1);
     const MatrixD torques = random_matrix(1, 8, 8, -2, 2);
@@ -246,8 +275,8 @@ TEST(ActorCriticGradients, CriticLossOfEveryCritic) {
   }
 }
 
-TEST(ActorCriticGradients, CriticInputGradientWithRespectToTheTorque) {
-  ActorCriticAgent<double> agent(gradient_config(), 3, pendulum().action_space, 10);
+TEST(ActorCriticGradients, CriticInputGradientWithRespectToTheAction) {
+  ActorCriticAgent<double> agent(gradient_config(), 3, pendulum(), 10);
   Mlp<double>& critic = agent.critic(0);
   const MatrixD obs = random_matrix(3, 6, 11, -1, 1);
   MatrixD torques = random_matrix(1, 6, 12, -2, 2);
@@ -272,7 +301,7 @@ TEST(ActorCriticGradients, CriticInputGradientWithRespectToTheTorque) {
   }
   EXPECT_GT(dq_dx.row(3).cwiseAbs().maxCoeff(), 1e-4);
   expect_error<std::invalid_argument>([&] { stack_critic_input<double>(x, obs, MatrixD(2, 6)); },
-                                      {"stack_critic_input", "torques 2 x 6"});
+                                      {"stack_critic_input", "actions 2 x 6"});
 }
 
 // ---- One TD3 step by hand ----------------------------------------------------------
@@ -285,7 +314,7 @@ Minibatch hand_minibatch() {
   m.next_obs.resize(3, 3);
   m.next_obs << 0.8f, -0.5f, 0.2f, 0.6f, 0.85f, -0.98f, 2.5f, -1.0f, 0.7f;
   m.actions.resize(1, 3);
-  m.actions << 1.5f, -0.25f, 2.0f;
+  m.actions << 0.75f, -0.125f, 1.0f;  // scaled actions
   m.rewards.resize(3);
   m.rewards << -1.25f, -3.5f, -0.5f;
   m.terminated.resize(3);
@@ -308,7 +337,7 @@ void expect_hand_computed_step(std::int64_t policy_delay) {
   c.gamma = 0.9;
   c.tau = 0.25;
   c.learning_rate = 0.01;
-  ActorCriticAgent<double> agent(c, 3, pendulum().action_space, 3);
+  ActorCriticAgent<double> agent(c, 3, pendulum(), 3);
   const Minibatch batch = hand_minibatch();
   const int b = 3;
   const auto lin = [](const Mlp<double>& net, const std::vector<double>& x) {
@@ -332,7 +361,7 @@ void expect_hand_computed_step(std::int64_t policy_delay) {
     const double noise = std::clamp(0.2 * hand_rng.next_normal(), -0.5, 0.5);
     const double y = std::clamp(std::tanh(lin(target_actor0, column(batch.next_obs, j))) + noise, -1.0, 1.0);
     std::vector<double> x = column(batch.next_obs, j);
-    x.push_back(-2 + (y + 1) * 0.5 * 4);
+    x.push_back(y);  // critics read the scaled action
     const double q = std::min(lin(targets0[0], x), lin(targets0[1], x));
     target[j] = batch.rewards(j) + (1 - batch.terminated(j)) * 0.9 * q;
   }
@@ -354,7 +383,7 @@ void expect_hand_computed_step(std::int64_t policy_delay) {
       critics1[i].weight(0)(0, k) = adam_first_step(critics0[i].weight(0)(0, k), grad_w[k], 0.01);
     critics1[i].bias(0)(0) = adam_first_step(critics0[i].bias(0)(0), grad_b, 0.01);
   }
-  // Actor loss through the updated critic 1, slope 2 of [-1, 1] -> [-2, 2], and tanh.
+  // Actor loss through the updated critic 1 and tanh.
   Mlp<double> actor1 = actor0;
   double actor_loss = 0;
   std::vector<double> grad_w(3, 0.0);
@@ -363,9 +392,9 @@ void expect_hand_computed_step(std::int64_t policy_delay) {
     const std::vector<double> s = column(batch.obs, j);
     const double y = std::tanh(lin(actor0, s));
     std::vector<double> x = s;
-    x.push_back(-2 + (y + 1) * 2);
+    x.push_back(y);
     actor_loss -= lin(critics1[0], x) / b;
-    const double d_pre = -1.0 / b * critics1[0].weight(0)(0, 3) * 2 * (1 - y * y);
+    const double d_pre = -1.0 / b * critics1[0].weight(0)(0, 3) * (1 - y * y);
     for (int k = 0; k < 3; ++k) grad_w[k] += d_pre * s[k];
     grad_b += d_pre;
   }
@@ -408,7 +437,7 @@ TEST(ActorCriticTrainStep, ActorAndTargetsMoveExactlyEveryPolicyDelaySteps) {
   for (const std::int64_t delay : {1, 2, 3}) {
     ActorCriticConfig c = tiny_config();
     c.policy_delay = delay;
-    ActorCriticAgent<float> agent(c, 3, pendulum().action_space, 1);
+    ActorCriticAgent<float> agent(c, 3, pendulum(), 1);
     const Minibatch batch = hand_minibatch();
     RandomStream rng(stream_key(2, 2));
     int actor_updates = 0;
@@ -432,7 +461,7 @@ TEST(ActorCriticTrainStep, ActorAndTargetsMoveExactlyEveryPolicyDelaySteps) {
 }
 
 TEST(ActorCriticTrainStep, DdpgHasOneCriticAndNoSmoothingDraws) {
-  ActorCriticAgent<float> agent(tiny_config("ddpg"), 3, pendulum().action_space, 1);
+  ActorCriticAgent<float> agent(tiny_config("ddpg"), 3, pendulum(), 1);
   EXPECT_EQ(agent.num_critics(), 1u);
   EXPECT_THROW(agent.critic(1), std::out_of_range);
   RandomStream rng(stream_key(2, 2));
@@ -529,6 +558,8 @@ TEST_F(ActorCriticSettingsTest, ToTomlRoundTripsAndBadValuesAreNamed) {
 
 // ---- Training loop --------------------------------------------------------------------
 
+// The buffer stores scaled actions; under the rescale map, uniform y is
+// uniform over the union of the task's intervals.
 TEST(ActorCriticTraining, WarmUpActionsAreUniformInsideTheSpace) {
   for (const std::string noise : {"none", "normal", "ornstein-uhlenbeck"}) {
     ActorCriticConfig c = tiny_config();
@@ -542,11 +573,15 @@ TEST(ActorCriticTraining, WarmUpActionsAreUniformInsideTheSpace) {
     EXPECT_EQ(run.curves.updates, 0);
     const auto actions = run.buffer->actions();
     ASSERT_EQ(run.buffer->size(), 2000u);
+    const UnitActionMap map(disjoint());
     std::size_t upper = 0, near_ends = 0;
     for (std::size_t s = 0; s < run.buffer->size(); ++s) {
-      ASSERT_TRUE(inside(disjoint().action_space, actions[s])) << noise << " slot " << s << ": " << actions[s];
-      upper += actions[s] > 0;
-      near_ends += std::abs(actions[s]) > 1.9f;
+      ASSERT_GE(actions[s], -1.0f) << noise << " slot " << s;
+      ASSERT_LE(actions[s], 1.0f) << noise << " slot " << s;
+      const double torque = map.torque(actions[s]);
+      ASSERT_TRUE(inside(disjoint().action_space, torque)) << noise << " slot " << s << ": " << torque;
+      upper += torque > 0;
+      near_ends += std::abs(torque) > 1.9;
     }
     EXPECT_NEAR(upper / 2000.0, 0.5, 0.06) << noise;  // uniform over the union: half in each interval
     EXPECT_GT(near_ends, 100u) << noise;
@@ -618,7 +653,7 @@ TEST(ActorCriticTraining, WrongTasksAreRejectedNamingTheAlgo) {
   expect_error<std::invalid_argument>([] { train_actor_critic(tiny_config("ddpg"), task_by_name("acrobot-restricted"), 1); },
                                       {"ddpg needs a continuous task"});
   expect_error<std::invalid_argument>(
-      [] { ActorCriticAgent<float>(tiny_config(), 6, ActionSpace::discrete({-1, 1}), 1); },
+      [] { ActorCriticAgent<float>(tiny_config(), 6, task_by_name("acrobot-restricted"), 1); },
       {"td3 needs a continuous action space", "Discrete{-1, 1}"});
   ActorCriticConfig c = tiny_config();
   c.algo = "sac";
@@ -628,12 +663,12 @@ TEST(ActorCriticTraining, WrongTasksAreRejectedNamingTheAlgo) {
   expect_error<std::invalid_argument>([&] { train_actor_critic(c, pendulum(), 1); }, {"action_noise 'pink'"});
   c = tiny_config();
   c.policy_delay = 0;
-  expect_error<std::invalid_argument>([&] { ActorCriticAgent<float>(c, 3, pendulum().action_space, 1); },
+  expect_error<std::invalid_argument>([&] { ActorCriticAgent<float>(c, 3, pendulum(), 1); },
                                       {"policy_delay 0"});
 }
 
 TEST(ActorCriticEvaluate, DeterministicBatchAndChecksTheNet) {
-  const ActorCriticAgent<float> agent(tiny_config(), 3, pendulum().action_space, 2);
+  const ActorCriticAgent<float> agent(tiny_config(), 3, pendulum(), 2);
   const auto a = evaluate_actor(agent.actor(), disjoint(), 4, 77);
   ASSERT_EQ(a.size(), 4u);
   EXPECT_EQ(a, evaluate_actor(agent.actor(), disjoint(), 4, 77));
@@ -742,7 +777,7 @@ TEST_F(ActorCriticCliTest, TrainAndEvalActorCriticRunFiles) {
     ASSERT_EQ(evaluated.exit_code, 0) << evaluated.output;
     EXPECT_NE(evaluated.output.find("(" + algo + " on pendulum-disjoint, seed 3): 3 greedy episodes"), std::string::npos)
         << evaluated.output;
-    const auto s = return_stats(evaluate_actor(actor.net, disjoint(), 3, 5));
+    const auto s = return_stats(evaluate_actor(actor.net, task_by_name("pendulum-disjoint"), 3, 5));
     char mean[64];
     std::snprintf(mean, sizeof mean, "mean %.2f", s.mean);
     EXPECT_NE(evaluated.output.find(mean), std::string::npos) << evaluated.output;

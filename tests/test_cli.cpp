@@ -477,9 +477,9 @@ TEST_F(CliTest, EvalRejectsWhatIsNotARunFile) {
     // A run file from a newer qshape.
     fs::copy_file(file("run.h5"), file("newer.h5"));
     python("import sys, h5py, numpy as np\nf = h5py.File(sys.argv[1], \"r+\")\n"
-           "f.attrs[\"qshape_format_version\"] = np.int64(2)\n",
+           "f.attrs[\"qshape_format_version\"] = np.int64(3)\n",
            file("newer.h5"));
-    cases.push_back({"newer.h5", {"newer.h5", "version 2", "newer"}});
+    cases.push_back({"newer.h5", {"newer.h5", "version 3", "newer"}});
     // Another kind of qshape file.
     python("import sys, h5py, numpy as np\nf = h5py.File(sys.argv[1], \"w\")\n"
            "f.attrs[\"qshape_format\"] = \"qshape-results\"\nf.attrs[\"qshape_format_version\"] = np.int64(1)\n",

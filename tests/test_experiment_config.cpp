@@ -99,7 +99,7 @@ TEST_F(GridConfigTest, ValidGridExpandsIntoRuns) {
 
   const CellSpec& td3 = grid.cells[1];
   EXPECT_EQ(td3.name, "td3-quick");
-  EXPECT_EQ(td3.methods, transfer_method_names());  // all four by default
+  EXPECT_EQ(td3.methods, method_names());  // all four by default
   const auto& ac = std::get<ActorCriticConfig>(td3.target_config);
   EXPECT_EQ(ac.algo, "td3");
   EXPECT_EQ(ac.net_arch_actor, (std::vector<std::int64_t>{64, 64}));  // rltools
@@ -306,7 +306,9 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
   ASSERT_EQ(paper.cells.size(), 3u);
   for (const auto& cell : paper.cells) {
     EXPECT_EQ(cell.preset, "paper");
-    EXPECT_EQ(cell.methods, transfer_method_names());
+    EXPECT_EQ(cell.methods, (std::vector<std::string>{"scratch", "direct", "shaping", "direct+shaping", "shaping:keep",
+                                                      "direct+shaping:keep"}));
+    EXPECT_EQ(cell.z_policy, cell.algo == "dqn" ? "epsilon:0.05" : "greedy");
   }
   EXPECT_EQ(paper.cells[0].algo, "dqn");
   EXPECT_EQ(paper.cells[0].target_task, "acrobot-restricted");
@@ -322,7 +324,7 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
     EXPECT_EQ(paper.cells[c].target_steps, 50000);
   }
   EXPECT_EQ(std::get<ActorCriticConfig>(paper.cells[2].source_config).num_critics(), 1u);
-  EXPECT_EQ(paper.runs.size(), 3u * 5u * (1u + 4u));
+  EXPECT_EQ(paper.runs.size(), 3u * 5u * (1u + 6u));
 
   const GridConfig quick = load_grid_config(dir + "quick.toml");
   EXPECT_GE(quick.seeds.size(), 5u);

@@ -38,8 +38,10 @@ SourceModel in_memory_source(const std::string& algo, const std::string& task, M
                      .embedding_net = std::move(net),
                      .actor = std::move(actor),
                      .critics = {},
-                     .model_hash = {}};
+                     .model_hash = {},
+                     .unit_map = std::nullopt};
   source.model_hash = network_hash(source.embedding_net);
+  if (source.actor) source.unit_map.emplace(source.task);
   return source;
 }
 
@@ -235,7 +237,7 @@ TEST(DqnShaping, BufferCachesThePotentialsOfEveryStoredTransition) {
   const SourceModel source = in_memory_source("dqn", "acrobot", Mlp<float>({6, 16, 3}, rng));
   const ZSet z = random_z(source, 30, 6);
   Transfer transfer;
-  transfer.method = "shaping";
+  transfer.spec = parse_method("shaping");
   transfer.potential.emplace(source, z, task_by_name("acrobot-restricted"));
   const DqnRun run = train_dqn(tiny_dqn(1500), task_by_name("acrobot-restricted"), 3, {}, &transfer);
   const ReplayBuffer& buffer = *run.buffer;
@@ -251,7 +253,7 @@ TEST(DqnShaping, PotentialsStayRightWhenAPhaseOutgrowsTheBuffer) {
   const SourceModel source = in_memory_source("dqn", "acrobot", Mlp<float>({6, 16, 3}, rng));
   const ZSet z = random_z(source, 30, 6);
   Transfer transfer;
-  transfer.method = "shaping";
+  transfer.spec = parse_method("shaping");
   transfer.potential.emplace(source, z, task_by_name("acrobot-restricted"));
   DqnConfig c = tiny_dqn(1500);
   c.buffer_size = 5;
@@ -280,7 +282,7 @@ TEST(DqnShaping, CurvesRecordRawReturnsAndTheBufferRawRewards) {
   RandomStream rng(17);
   const SourceModel source = in_memory_source("dqn", "acrobot", Mlp<float>({6, 16, 3}, rng));
   Transfer transfer;
-  transfer.method = "shaping";
+  transfer.spec = parse_method("shaping");
   transfer.shaping_scale = 10;  // large, so that shaped returns could not pass for raw ones
   transfer.potential.emplace(source, random_z(source, 30, 6), task_by_name("acrobot-restricted"));
   const DqnRun run = train_dqn(tiny_dqn(3000), task_by_name("acrobot-restricted"), 4, {}, &transfer);
@@ -298,7 +300,7 @@ TEST(DqnShaping, ARunIsAPureFunctionOfItsInputs) {
   const ZSet z = random_z(source, 30, 6);
   const auto train = [&] {
     Transfer transfer;
-    transfer.method = "shaping";
+    transfer.spec = parse_method("shaping");
     transfer.potential.emplace(source, z, task_by_name("acrobot-restricted"));
     return train_dqn(tiny_dqn(1200), task_by_name("acrobot-restricted"), 5, {}, &transfer);
   };
@@ -338,8 +340,8 @@ TEST(ActorCriticShaping, TargetIsTheRawTargetPlusTheShapingTermAtTheBootstrapped
   ShapingPotential potential(source, random_z(source, 25, 7), task_by_name("pendulum-restricted"));
   ShapingPotential check(source, random_z(source, 25, 7), task_by_name("pendulum-restricted"));
   const ActorCriticConfig config = tiny_td3(100);
-  ActorCriticAgent<float> plain(config, 3, task_by_name("pendulum-restricted").action_space, 8);
-  ActorCriticAgent<float> shaped(config, 3, task_by_name("pendulum-restricted").action_space, 8);
+  ActorCriticAgent<float> plain(config, 3, task_by_name("pendulum-restricted"), 8);
+  ActorCriticAgent<float> shaped(config, 3, task_by_name("pendulum-restricted"), 8);
   shaped.enable_shaping(&potential, 1.0);
   RandomStream data(9);
   Minibatch m;
@@ -364,7 +366,7 @@ TEST(ActorCriticShaping, TargetIsTheRawTargetPlusTheShapingTermAtTheBootstrapped
   shaped.train_step(m, rng_shaped);
   // The bootstrapped action: the target actor's smoothed output, mapped. Both
   // agents drew the same noise, so recompute it from a third identical agent.
-  ActorCriticAgent<float> probe(config, 3, task_by_name("pendulum-restricted").action_space, 8);
+  ActorCriticAgent<float> probe(config, 3, task_by_name("pendulum-restricted"), 8);
   RandomStream rng_probe(10);
   ActorCriticMatrix<float> target;
   probe.td_target(m.next_obs, m.rewards, m.terminated, rng_probe, target);
@@ -385,18 +387,21 @@ TEST(ActorCriticShaping, TargetIsTheRawTargetPlusTheShapingTermAtTheBootstrapped
   }
 }
 
-TEST(ActorCriticShaping, BufferCachesPhiOfTheAppliedTorqueAndReturnsStayRaw) {
+TEST(ActorCriticShaping, BufferCachesPhiOfTheCommandedTorqueAndReturnsStayRaw) {
   const SourceModel source = pendulum_source(23);
   const ZSet z = random_z(source, 25, 8);
   Transfer transfer;
-  transfer.method = "shaping";
+  transfer.spec = parse_method("shaping");
   transfer.potential.emplace(source, z, task_by_name("pendulum-restricted"));
   const ActorCriticRun run = train_actor_critic(tiny_td3(600), task_by_name("pendulum-restricted"), 6, {}, &transfer);
   const ReplayBuffer& buffer = *run.buffer;
   ASSERT_TRUE(buffer.spec().potentials);
   const auto size = static_cast<Eigen::Index>(buffer.size());
   Eigen::MatrixXf obs = columns_of(buffer.obs(), size, 3);
-  Eigen::MatrixXf torques = Eigen::Map<const Eigen::MatrixXf>(buffer.actions().data(), 1, size);
+  // The buffer holds scaled actions y; the potential reads the torque they command.
+  const UnitActionMap map(task_by_name("pendulum-restricted"));
+  Eigen::MatrixXf torques(1, size);
+  for (Eigen::Index i = 0; i < size; ++i) torques(0, i) = static_cast<float>(map.torque(buffer.actions()[i]));
   ShapingPotential fresh(source, z, task_by_name("pendulum-restricted"));
   Eigen::VectorXf phi(size);
   fresh.evaluate(obs, torques, phi);
@@ -415,7 +420,7 @@ TEST(ActorCriticShaping, BufferCachesPhiOfTheAppliedTorqueAndReturnsStayRaw) {
 
 TEST(Methods, NamesAndTheirInputs) {
   EXPECT_EQ(method_names(), (std::vector<std::string>{"scratch", "direct", "shaping", "direct+shaping"}));
-  expect_error<std::invalid_argument>([] { check_method("transfer"); },
+  expect_error<std::invalid_argument>([] { parse_method("transfer"); },
                                       {"unknown method 'transfer'; known methods: scratch, direct, shaping, direct+shaping"});
   const Task target = task_by_name("acrobot-restricted");
   const TargetLearner dqn = target_learner(DqnConfig{});

@@ -312,9 +312,16 @@ TEST_F(ZFileTest, StoredEmbeddingsAndValuesEqualAFreshEmbedOfTheStoredPairs) {
     const SourceModel fresh = SourceModel::load(model);
     Eigen::MatrixXf obs, torques, e, out;
     pair_inputs(back.rollout, obs, torques);
+    // The critic read each torque in the source's scaled units.
+    Eigen::MatrixXf units(fresh.takes_action() ? 1 : 0, obs.cols());
+    for (Eigen::Index j = 0; j < units.cols() && fresh.takes_action(); ++j) units(0, j) = fresh.unit_action(torques(0, j));
     MlpScratch<float> scratch;
-    fresh.embed(obs, torques, e, out, scratch);
+    fresh.embed(obs, units, e, out, scratch);
     EXPECT_EQ(e, back.z.embeddings) << model;
+    EXPECT_EQ(obs, back.z.states) << model;
+    if (fresh.takes_action()) {
+      EXPECT_EQ(units, back.z.actions) << model;
+    }
     Eigen::Index col = 0;
     for (const ZEpisode& ep : back.rollout.episodes)
       for (std::int64_t t = 0; t < ep.steps(); ++t, ++col)
@@ -386,10 +393,10 @@ TEST_F(ZFileTest, ReadersRefuseWhatIsNotAZFile) {
   EXPECT_FALSE(fs::exists(file("bad.h5")));
   REQUIRE_H5PY();
   r.pair_step.back() -= 1;
-  write_z_file(file("v2.h5"), z, r);
-  ASSERT_EQ(python("import sys, h5py\nh5py.File(sys.argv[1], 'r+').attrs['qshape_format_version'] = 2",
-                   {file("v2.h5").string()}).exit_code, 0);
-  expect_error<std::runtime_error>([&] { load_z_file(file("v2.h5")); }, {"v2.h5", "version 2", "newer"});
+  write_z_file(file("v3.h5"), z, r);
+  ASSERT_EQ(python("import sys, h5py\nh5py.File(sys.argv[1], 'r+').attrs['qshape_format_version'] = 3",
+                   {file("v3.h5").string()}).exit_code, 0);
+  expect_error<std::runtime_error>([&] { load_z_file(file("v3.h5")); }, {"v3.h5", "version 3", "newer"});
 }
 
 // ---- Minari layout, read with h5py ------------------------------------------------------------
@@ -398,7 +405,7 @@ const char* const kCheckMinari = R"(
 import sys, h5py, numpy as np
 f = h5py.File(sys.argv[1], "r")
 a = f.attrs
-assert a["qshape_format"] == "qshape-z" and a["qshape_format_version"] == 1
+assert a["qshape_format"] == "qshape-z" and a["qshape_format_version"] == 2
 n, obs_dim, discrete = int(a["total_episodes"]), int(a["obs_dim"]), a["action_kind"] == "discrete"
 assert n == a["episodes"] == len([k for k in f if k.startswith("episode_")])
 steps = 0
@@ -529,7 +536,7 @@ else:
 assert (states == want.reshape(N * N, -1).astype(np.float32)).all()
 X = states.astype(np.float64)
 if pf.attrs["takes_action"]:
-    t = pf["torques"][()].astype(np.float64)
+    t = pf["source_actions"][()].astype(np.float64)   # the torques in the source critic's scaled units
     M = len(t)
     X = np.concatenate([np.repeat(X, M, axis=0), np.tile(t, N * N)[:, None]], axis=1)
     shape = (N, N, M)

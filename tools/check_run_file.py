@@ -45,7 +45,7 @@ except ImportError:  # Python < 3.11: skip the config checks
     tomllib = None
 
 RUN_FORMAT = "qshape-run"
-RUN_VERSION = 1
+RUN_VERSIONS = (1, 2)  # version 2: actor-critic networks read scaled actions
 REPLAY_FORMAT = "qshape-replay"
 WALL_TIME = {"/wall_time", "/curves/train/wall_time"}
 
@@ -189,7 +189,7 @@ def check(f, obs):
     require(attr(root, "qshape_format", "str") == RUN_FORMAT,
             f"not a qshape run file: qshape_format is not '{RUN_FORMAT}'")
     version = attr(root, "qshape_format_version", "int")
-    require(version == RUN_VERSION, f"run file version {version}, this script reads {RUN_VERSION}")
+    require(version in RUN_VERSIONS, f"run file version {version}, this script reads {RUN_VERSIONS}")
     info = {"format": RUN_FORMAT, "version": version}
     for name in ("task", "algo", "method", "status"):
         info[name] = attr(root, name, "str")

@@ -33,9 +33,6 @@ struct AcrobotParams {
 struct AcrobotSpec {
   static constexpr std::size_t kObsDim = 6;  // cos t1, sin t1, cos t2, sin t2, dt1, dt2
   static constexpr std::size_t kStateDim = 4;  // theta1, theta2, dtheta1, dtheta2 (final_state order)
-  static std::array<double, kObsDim> obs_high(const AcrobotParams& p) {
-    return {1.0, 1.0, 1.0, 1.0, p.max_vel_1, p.max_vel_2};
-  }
   // Source action space: torques {-1, 0, +1}.
   static ActionSpace action_space() { return ActionSpace::discrete({-1.0, 0.0, 1.0}); }
 };

@@ -5,15 +5,14 @@
 // smoothing; here algo = "ddpg" means one critic and its defaults set the
 // other two. Continuous tasks only (the Pendulum family).
 //
-// Action units. The actor ends in tanh, so it speaks the scaled space
-// y in [-1, 1] that SB3 works in: exploration noise (action_noise_std) and
+// Action units, as SB3's: the actor ends in tanh, so it speaks the scaled
+// space y in [-1, 1] of its Box; exploration noise (action_noise_std) and
 // target smoothing noise (target_policy_noise, target_noise_clip) are added
-// to y and the sum clipped to [-1, 1], exactly as SB3 adds them to its scaled
-// actions. For the source Pendulum [-2, 2], std 0.1 in y is 0.2 N m of torque.
-// y is then placed onto the task's torque space by UnitActionMap. Unlike SB3
-// (whose critic and buffer see scaled actions), the replay buffer stores and
-// the critics read actions in TORQUE units, so that a source critic and a
-// target critic speak the same language whatever their action spaces.
+// to y and the sum clipped to [-1, 1]; the replay buffer stores y and the
+// critics read y. Only the environment sees torques: the task's
+// UnitActionMap turns y into the torque it commands (clip: 2y on Pendulum,
+// the environment clipping it into the task's intervals; rescale: onto the
+// intervals). For the source Pendulum [-2, 2], std 0.1 in y is 0.2 N m.
 #pragma once
 
 #include <cstdint>
@@ -77,32 +76,6 @@ ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string
 // The target-learner description make_transfer needs (transfer.hpp).
 TargetLearner target_learner(const ActorCriticConfig& config);
 
-// The map from the actor's scaled output y in [-1, 1] onto a continuous
-// torque space. The intervals [l_k, h_k] of the space are laid end to end on
-// one line of total length L = sum_k (h_k - l_k); [-1, 1] is mapped affinely
-// onto [0, L] (s = (y + 1) / 2 * L), and s is placed into the interval whose
-// piece of the line holds it (torque = l_k + s - start_k). For one interval
-// this is l + (y + 1) / 2 * (h - l). The map is monotone, continuous except
-// at the gaps (a point where two pieces meet goes to the lower interval's
-// upper end), has the same slope L / 2 on every piece, and a uniform y gives
-// a uniform torque over the union.
-class UnitActionMap {
- public:
-  // Throws std::invalid_argument for a discrete space.
-  explicit UnitActionMap(const ActionSpace& space);
-  // Torque of y (y clamped to [-1, 1] first); always inside the space.
-  double torque(double y) const;
-  // d torque / d y on every piece: L / 2.
-  double slope() const { return total_length_ / 2; }
-  // L, the summed length of the intervals.
-  double total_length() const { return total_length_; }
-
- private:
-  std::vector<TorqueInterval> intervals_;
-  std::vector<double> starts_;  // [intervals] where interval k's piece starts on the line [0, L]
-  double total_length_ = 0;
-};
-
 // y (action_dim x B) = tanh(actor(obs)) for obs (obs_dim x B).
 template <class Scalar>
 void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
@@ -114,13 +87,13 @@ void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCr
 template <class Scalar>
 void add_target_policy_noise(Eigen::Ref<ActorCriticMatrix<Scalar>> y, double std, double clip, RandomStream& rng);
 
-// x ((obs_dim + action_dim) x B) = [obs; torques]: the layout of a critic's
-// input. The last hidden layer of critic(0) on x is the embedding z(s, a) of
+// x ((obs_dim + action_dim) x B) = [obs; actions]: the layout of a critic's
+// input (actions scaled, in [-1, 1]). The last hidden layer of critic(0) on x is the embedding z(s, a) of
 // the transfer method (Mlp::infer with an embedding output).
 template <class Scalar>
 void stack_critic_input(Eigen::Ref<ActorCriticMatrix<Scalar>> x,
                         const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
-                        const Eigen::Ref<const ActorCriticMatrix<Scalar>>& torques);
+                        const Eigen::Ref<const ActorCriticMatrix<Scalar>>& actions);
 
 // What one gradient step did.
 struct ActorCriticStep {
@@ -139,16 +112,16 @@ class ActorCriticAgent {
 
   // Actor obs_dim -> net_arch_actor -> action_dim (tanh), num_critics()
   // critics (obs_dim + action_dim) -> net_arch_critic -> 1, PyTorch init from
-  // `seed`, targets copies of the online nets, one Adam per net. Throws
-  // naming the algo and the space if `space` is not continuous.
-  ActorCriticAgent(const ActorCriticConfig& config, std::size_t obs_dim, const ActionSpace& space, std::uint64_t seed);
+  // `seed`, targets copies of the online nets, one Adam per net; the task's
+  // action map turns scaled actions into torques. Throws naming the algo and
+  // the space if `task` is not continuous.
+  ActorCriticAgent(const ActorCriticConfig& config, std::size_t obs_dim, const Task& task, std::uint64_t seed);
 
   // unit_actions[k * n + i] = tanh(actor(obs_i))_k for n observations stored
   // feature-major (obs[k * n + i]); no noise.
   void act(const float* obs, std::size_t n, float* unit_actions);
 
-  // One SB3 TD3.train gradient step on a minibatch (actions in torque
-  // units): td_target, critic_loss_gradient and one Adam step per critic;
+  // One SB3 TD3.train gradient step on a minibatch (scaled actions): td_target, critic_loss_gradient and one Adam step per critic;
   // then, every policy_delay-th step (counting num_updates() after the
   // increment, as SB3's _n_updates), actor_loss_gradient, an Adam step on the
   // actor and Polyak updates (tau) of every critic target and the actor
@@ -156,23 +129,25 @@ class ActorCriticAgent {
   ActorCriticStep train_step(const Minibatch& batch, RandomStream& rng);
 
   // target (1 x B) = r + (1 - terminated) * gamma * min_i Q'_i(s', a') with
-  // a' = map(target_actor(s') + clipped smoothing noise drawn from rng).
+  // a' = target_actor(s') + clipped smoothing noise drawn from rng.
   void td_target(const ConstMatrixRef& next_obs, const ConstMatrixRef& rewards, const ConstMatrixRef& terminated,
                  RandomStream& rng, Matrix& target);
-  // Sum over critics of MSE(Q_i(obs, torques), target); writes each
+  // Sum over critics of MSE(Q_i(obs, actions), target); writes each
   // critic's dLoss/dparams into its gradient arena and returns the loss.
-  double critic_loss_gradient(const ConstMatrixRef& obs, const ConstMatrixRef& torques, const ConstMatrixRef& target);
-  // -mean_j Q_1(obs_j, map(tanh(actor(obs_j)))); writes dLoss/dparams of the
-  // actor (through critic 1's action input, the map's slope and tanh) into
-  // its gradient arena, leaves critic 1's gradients alone, returns the loss.
+  double critic_loss_gradient(const ConstMatrixRef& obs, const ConstMatrixRef& actions, const ConstMatrixRef& target);
+  // -mean_j Q_1(obs_j, tanh(actor(obs_j))); writes dLoss/dparams of the
+  // actor (through critic 1's action input and tanh) into its gradient
+  // arena, leaves critic 1's gradients alone, returns the loss.
   double actor_loss_gradient(const ConstMatrixRef& obs);
 
   // From now on every TD target gets the shaping term of transfer.hpp,
-  // scale * (gamma * (1 - terminated) * Phi(s', a') - phi), with a' the
-  // smoothed target action the target bootstraps on, Phi(s', a') from
-  // `potential` (one batched source-critic forward per update) and phi =
-  // Phi(s, a) cached in the minibatch. `potential` must outlive the agent.
-  void enable_shaping(ShapingPotential* potential, double scale);
+  // scale * (gamma * (1 - terminated) * Phi(s', a') - phi) (or without the
+  // (1 - terminated) factor when the terminal potential is kept), with a'
+  // the smoothed target action the target bootstraps on, Phi(s', a') from
+  // `potential` at the torque a' commands (one batched source forward per
+  // update) and phi = Phi(s, a) cached in the minibatch. `potential` must
+  // outlive the agent.
+  void enable_shaping(ShapingPotential* potential, double scale, TerminalPotential terminal = TerminalPotential::Zero);
   // Starts from these weights (the direct method): online nets and their
   // targets become copies; the optimiser state stays fresh. Throws naming
   // the network if the layer sizes or the number of critics differ.
@@ -208,23 +183,23 @@ class ActorCriticAgent {
   std::int64_t num_updates_ = 0;
   ShapingPotential* potential_ = nullptr;  // shaping, if enabled
   double shaping_scale_ = 1;
+  TerminalPotential terminal_ = TerminalPotential::Zero;
   MlpScratch<Scalar> scratch_;
   Matrix act_obs_;      // [obs_dim x n] acting input
   Matrix act_y_;        // [action_dim x n] acting output
   Matrix obs_;          // [obs_dim x B] minibatch s
-  Matrix torques_;      // [action_dim x B] minibatch a (torque units)
+  Matrix actions_;      // [action_dim x B] minibatch a (scaled)
   Matrix next_obs_;     // [obs_dim x B] minibatch s'
   Matrix rewards_;      // [1 x B]
   Matrix terminated_;   // [1 x B], 1 = terminal
   Matrix target_;       // [1 x B] TD target
   Matrix next_y_;       // [action_dim x B] smoothed target-actor output in [-1, 1]
-  Matrix next_torque_;  // [action_dim x B]
+  Matrix next_torque_;  // [action_dim x B] the torques next_y_ commands (shaping)
   Matrix critic_in_;    // [(obs_dim + action_dim) x B] critic input
   Matrix next_q_;       // [1 x B] one target critic's output
   Matrix min_next_q_;   // [1 x B] minimum over the target critics
   Matrix d_q_;          // [1 x B] dLoss/dQ
   Matrix y_;            // [action_dim x B] tanh(actor(s)) of the actor loss
-  Matrix pi_torques_;   // [action_dim x B] map(y_)
   Matrix d_pre_;        // [action_dim x B] dLoss/d(actor pre-tanh output)
   Matrix phi_;          // [1 x B] cached Phi(s, a) of the minibatch
   Matrix phi_next_;     // [1 x B] Phi(s', a')
@@ -244,8 +219,9 @@ struct ActorCriticRun {
 // Trains TD3 or DDPG (config.algo) on a continuous task; a pure function of
 // (config, task, seed, transfer). `transfer` (null = scratch) supplies the
 // direct method's initial weights and the shaping potential (transfer.hpp);
-// with shaping, Phi(s, a) is computed as a transition enters the buffer. Before learning_starts, actions are uniform in the
-// scaled space (so uniform over the task's torques); exploration noise is
+// with shaping, Phi(s, a) is computed as a transition enters the buffer.
+// Before learning_starts, actions are uniform in the scaled space (so, under
+// rescale, uniform over the task's torques); exploration noise is
 // added to the scaled action, as SB3 does, in both phases. Evaluates every
 // eval_freq steps and at the end with eval_episodes greedy episodes;
 // reports progress about once a second if `progress` is set.

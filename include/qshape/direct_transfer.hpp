@@ -43,12 +43,11 @@
 
 #include "qshape/action_space.hpp"
 #include "qshape/mlp.hpp"
+#include "qshape/rng.hpp"
 #include "qshape/task.hpp"
 
 namespace qshape {
 
-// rng.hpp domain of the fresh output rows of a superset target.
-inline constexpr std::uint64_t kDirectInitDomain = 31;
 
 // True if torques a and b are the same action for `direct`:
 // |a - b| <= 1e-9 * max(1, |a|).

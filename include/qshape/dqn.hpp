@@ -75,7 +75,7 @@ class DqnAgent {
   // From now on every TD target gets the shaping term of transfer.hpp,
   // scale * (gamma * (1 - terminated) * phi_next - phi), from the
   // minibatch's cached potentials (which it must then carry).
-  void enable_shaping(double scale);
+  void enable_shaping(double scale, TerminalPotential terminal = TerminalPotential::Zero);
   // Starts from the weights of q (the direct method): online and target
   // become q; the optimiser state stays fresh. Throws if the sizes differ.
   void load_q_network(const Mlp<float>& q);
@@ -91,6 +91,7 @@ class DqnAgent {
   DqnConfig config_;
   bool shaping_ = false;
   double shaping_scale_ = 1;
+  TerminalPotential terminal_ = TerminalPotential::Zero;
   Mlp<float> q_;
   Mlp<float> target_;
   Adam<float> adam_;

@@ -14,6 +14,7 @@
 #include <cstdint>
 
 #include "qshape/aligned.hpp"
+#include "qshape/rng.hpp"
 
 namespace qshape {
 
@@ -37,7 +38,5 @@ struct EnvColumns {
   Column<std::uint64_t> rng_counter;  // [n] draws taken from env i's reset stream
 };
 
-// Stream domain of environment reset draws (see rng.hpp).
-inline constexpr std::uint64_t kEnvResetDomain = 1;
 
 }  // namespace qshape

@@ -28,8 +28,6 @@
 
 namespace qshape {
 
-// rng.hpp domain of the Z-sampling seeds of a grid.
-inline constexpr std::uint64_t kZSeedDomain = 41;
 
 // What one run of the grid produced.
 struct RunOutcome {

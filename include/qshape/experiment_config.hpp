@@ -1,4 +1,4 @@
-// Experiment grids as data (issue 6): a TOML file that names the task pairs,
+// Experiment grids as data: a TOML file that names the task pairs,
 // algorithms, presets, budgets, transfer methods, seeds, evaluation schedule
 // and Z settings of a study, parsed into plain structs and expanded into the
 // list of runs. Format, with every key (docs/experiment_config.md):
@@ -24,7 +24,9 @@
 //   preset = "paper"           # data/presets/<algo>/<preset>.toml
 //   source_steps = 200000      # total_timesteps of each source run
 //   target_steps = 100000      # total_timesteps of each target run
-//   methods = ["scratch", "direct", "shaping", "direct+shaping"]
+//   methods = ["scratch", "direct", "shaping", "direct+shaping"]   # method labels (method.hpp),
+//                              # e.g. "shaping:shuffled", "shaping:keep"; default: the four
+//   z_policy = "epsilon:0.05"  # optional: this cell's Z policy, over [z] policy
 //   [cell.overrides]           # optional: settings over the preset, source and target runs
 //   [cell.source_overrides]    # optional: over those, source runs only
 //   [cell.target_overrides]    # optional: over those, target runs only
@@ -50,10 +52,6 @@
 
 namespace qshape {
 
-// The transfer methods a cell may list, in their canonical order:
-// "scratch", "direct", "shaping", "direct+shaping".
-const std::vector<std::string>& transfer_method_names();
-
 // Settings of one run, resolved: DqnConfig for "dqn", ActorCriticConfig for
 // "td3" and "ddpg" (its algo field says which).
 using AlgoConfig = std::variant<DqnConfig, ActorCriticConfig>;
@@ -65,7 +63,7 @@ struct EvalSchedule {
   std::int64_t eval_episodes = -1;
 };
 
-// How Z is built from a trained source (DESIGN.md section 1, step 2).
+// How Z is built from a trained source.
 struct ZSettings {
   std::int64_t episodes = 10;     // source episodes rolled out
   // "greedy", "behaviour", or a SourcePolicy text ("epsilon:0.05" for dqn
@@ -83,7 +81,8 @@ struct CellSpec {
   std::string preset;
   std::int64_t source_steps = 0;
   std::int64_t target_steps = 0;
-  std::vector<std::string> methods;  // as listed (each once)
+  std::vector<std::string> methods;  // canonical method labels, as listed (each once)
+  std::string z_policy;              // the cell's Z policy ([z] policy unless the cell sets z_policy)
   // The override entries as written, each with its "file:line".
   std::vector<SettingEntry> overrides, source_overrides, target_overrides;
   // Fully resolved settings of the cell's source and target runs.

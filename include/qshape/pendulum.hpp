@@ -35,7 +35,6 @@ struct PendulumSpec {
   static constexpr std::size_t kObsDim = 3;  // cos th, sin th, thdot
   static constexpr std::size_t kStateDim = 2;  // th, thdot (final_state order)
   static constexpr std::size_t kActionDim = 1;
-  static std::array<double, kObsDim> obs_high(const PendulumParams& p) { return {1.0, 1.0, p.max_speed}; }
   // Source action space [-max_torque, max_torque].
   static ActionSpace action_space(const PendulumParams& p) {
     return ActionSpace::continuous({{-p.max_torque, p.max_torque}});

@@ -27,6 +27,25 @@ constexpr std::uint64_t mix64(std::uint64_t z) {
   return z ^ (z >> 31);
 }
 
+// Stream domains: every user of randomness has its own, listed here so that
+// no two collide (tests/test_rng checks they differ).
+inline constexpr std::uint64_t kEnvResetDomain = 1;             // environment resets
+inline constexpr std::uint64_t kDqnInitDomain = 11;             // DQN network initialisation
+inline constexpr std::uint64_t kDqnAgentDomain = 12;            // DQN exploration and minibatches
+inline constexpr std::uint64_t kDqnEvalSeedDomain = 13;         // DQN evaluation batches
+inline constexpr std::uint64_t kActorCriticInitDomain = 21;     // actor (index 0) and critic i (1 + i) init
+inline constexpr std::uint64_t kActorCriticAgentDomain = 22;    // warm-up, noise, minibatches, target noise
+inline constexpr std::uint64_t kActorCriticEvalSeedDomain = 23; // actor-critic evaluation batches
+inline constexpr std::uint64_t kSampleZDomain = 31;             // Z sampling policy draws
+inline constexpr std::uint64_t kDirectInitDomain = 32;          // direct: fresh output rows of new torques
+inline constexpr std::uint64_t kZSeedDomain = 41;               // a grid's Z sampling seeds
+inline constexpr std::uint64_t kShuffledPotentialDomain = 51;   // the shuffled control's permutation
+inline constexpr std::uint64_t kRandomEmbeddingDomain = 52;     // the random-embedding control's network
+inline constexpr std::uint64_t kStreamDomains[] = {
+    kEnvResetDomain,        kDqnInitDomain,         kDqnAgentDomain,         kDqnEvalSeedDomain,
+    kActorCriticInitDomain, kActorCriticAgentDomain, kActorCriticEvalSeedDomain, kSampleZDomain,
+    kDirectInitDomain,      kZSeedDomain,           kShuffledPotentialDomain, kRandomEmbeddingDomain};
+
 // Key of stream `index` under `seed` (for example env index i of a batch).
 // `domain` separates unrelated users of the same (seed, index), e.g. an
 // environment's reset stream and the agent's sampling stream.
@@ -43,11 +62,6 @@ constexpr std::uint64_t random_bits(std::uint64_t key, std::uint64_t counter) {
 // Uniform double in [0, 1) from the top 53 bits.
 constexpr double bits_to_unit_double(std::uint64_t bits) {
   return static_cast<double>(bits >> 11) * 0x1.0p-53;
-}
-
-// Uniform float in [0, 1) from the top 24 bits.
-constexpr float bits_to_unit_float(std::uint64_t bits) {
-  return static_cast<float>(bits >> 40) * 0x1.0p-24f;
 }
 
 // Uniform double in [low, high).

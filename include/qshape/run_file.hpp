@@ -11,22 +11,27 @@
 #include "qshape/replay_buffer.hpp"
 #include "qshape/task.hpp"
 #include "qshape/training.hpp"
+#include "qshape/method.hpp"
 
 namespace qshape {
 
 inline constexpr std::string_view kRunFormat = "qshape-run";
-inline constexpr std::int64_t kRunFormatVersion = 1;
+// Version 2: actor-critic networks read and store actions in the scaled
+// space [-1, 1] of their Box (version 1: torques in N m); continuous tasks
+// record their action map.
+inline constexpr std::int64_t kRunFormatVersion = 2;
 
 // Identity of a run, stored as root attributes.
 struct RunInfo {
   std::string task;
   std::string algo;
-  std::string method = "scratch";
+  std::string method = "scratch";  // the method's label (transfer.hpp, MethodSpec::label)
   std::uint64_t seed = 0;
   std::string config_toml;  // every setting, as TOML
   std::string source_model;  // transfer methods: path of the source run file ("" for scratch)
   std::string source_hash;   // transfer methods: network_hash of the source's embedding network
   std::string z_file;        // shaping methods: path of the Z file
+  std::int64_t format_version = kRunFormatVersion;  // of the file it was read from
 };
 
 // Writes an MLP as a self-describing group: attribute layer_sizes, the
@@ -45,6 +50,10 @@ Mlp<float> load_mlp(const h5::Group& group);
 void write_run_curves(const h5::Group& run, const TrainCurves& curves);
 // Reads what write_run_curves wrote; throws naming the group if malformed.
 TrainCurves read_run_curves(const h5::Group& run);
+
+// The attributes base_method, potential, terminal_potential and
+// direct_optimizer of a method label ("" where an option does not apply).
+void write_method_attributes(const h5::Group& group, const std::string& method_label);
 
 // Writes a run file atomically (a temporary name renamed on success).
 // `networks` lists (name, net) pairs stored under /model/<name>. The task's

@@ -1,13 +1,14 @@
-// The transfer method's view of a trained source agent (DESIGN.md section 1):
-// the frozen network whose last hidden layer is the embedding, the set Z of
-// source embeddings and values, and the potential Phi they define over
-// target-task states and actions.
+// The transfer method's view of a trained source agent: the frozen network
+// whose last hidden layer is the embedding, the set Z of source embeddings
+// and values, and the potential Phi they define over target-task states and
+// actions, or one of its controls (docs/design.md, "Methods and controls").
 //
 // Embedding networks: a DQN source embeds states, z(s) = the last hidden
 // layer of /model/q_network after its ReLU; an actor-critic source embeds
 // state-action pairs, z(s, a) = the last hidden layer of /model/critic_0 on
-// the input [s; torque]. Actions are always in torque units, so a source
-// critic reads a target task's actions as they are.
+// the input [s; a], a the source's scaled action in [-1, 1] (SB3's units).
+// A target's torque reaches the source critic through the source task's
+// UnitActionMap::unit, whatever the target's own action map.
 #pragma once
 
 #include "qshape/eigen.hpp"
@@ -18,6 +19,7 @@
 #include <string_view>
 #include <vector>
 
+#include "qshape/method.hpp"
 #include "qshape/mlp.hpp"
 #include "qshape/potential.hpp"
 #include "qshape/run_file.hpp"
@@ -44,9 +46,11 @@ struct SourceModel {
   std::optional<Mlp<float>> actor;  // the source policy of td3/ddpg sources
   std::vector<Mlp<float>> critics;  // every critic of td3/ddpg sources (critic_0 first), for `direct`
   std::string model_hash;      // network_hash(embedding_net)
+  std::optional<UnitActionMap> unit_map;  // the source task's action map (actor-critic sources)
 
-  // Reads a qshape run file; throws naming the file if it is not one, or if
-  // its algo is unknown or a network is missing.
+  // Reads a qshape run file; throws naming the file if it is not one, if its
+  // algo is unknown or a network is missing, or if it is an actor-critic run
+  // of format version 1 (whose critics read torques, not scaled actions).
   static SourceModel load(const std::string& run_path);
   // A source from networks in memory (a run that just trained): `nets` holds
   // q_network for dqn, or actor then critic_0, critic_1... for td3/ddpg.
@@ -60,40 +64,70 @@ struct SourceModel {
   // d, the embedding width.
   Eigen::Index embedding_dim() const { return embedding_net.embedding_size(); }
 
+  // The source's scaled action for a torque (actor-critic sources).
+  float unit_action(double torque) const { return static_cast<float>(unit_map->unit(torque)); }
+
   // z (d x B) and the network output (DQN: Q(s, .) num_actions x B;
-  // actor-critic: Q(s, a) 1 x B) for obs (obs_dim x B) and, for
-  // actor-critic sources, torques (1 x B; ignored and may be empty for DQN).
-  // Resizes z and out. Throws std::invalid_argument on shapes that do not fit.
-  void embed(const Eigen::Ref<const Eigen::MatrixXf>& obs, const Eigen::Ref<const Eigen::MatrixXf>& torques,
-             Eigen::MatrixXf& z, Eigen::MatrixXf& out, MlpScratch<float>& scratch) const;
+  // actor-critic: Q(s, a) 1 x B) of `net` (embedding_net or a network of its
+  // shape) for obs (obs_dim x B) and, for actor-critic sources, scaled
+  // actions (1 x B; ignored and may be empty for DQN). Resizes z and out.
+  // Throws std::invalid_argument on shapes that do not fit.
+  void embed_with(const Mlp<float>& net, const Eigen::Ref<const Eigen::MatrixXf>& obs,
+                  const Eigen::Ref<const Eigen::MatrixXf>& actions, Eigen::MatrixXf& z, Eigen::MatrixXf& out,
+                  MlpScratch<float>& scratch) const;
+  void embed(const Eigen::Ref<const Eigen::MatrixXf>& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions,
+             Eigen::MatrixXf& z, Eigen::MatrixXf& out, MlpScratch<float>& scratch) const {
+    embed_with(embedding_net, obs, actions, z, out, scratch);
+  }
 };
 
 // The set Z, read from a Z file (layout: docs/hdf5_layout.md, "Z file").
 struct ZSet {
   Eigen::MatrixXf embeddings;  // E (d x |Z|), e_i in column i
   Eigen::VectorXf values;      // q (|Z|), q_i = Q_source(s_i, a_i)
+  Eigen::MatrixXf states;      // s_i (obs_dim x |Z|)
+  Eigen::MatrixXf actions;     // a_i (1 x |Z|) in the source's scaled units (actor-critic sources; else 0 x |Z|)
   std::string model_hash;      // network_hash of the network that produced it
   std::string network_name;    // "q_network" or "critic_0"
   std::string source_task;     // the task the source rollouts ran on
 };
 
-// The potential of the shaped reward on a target task: Phi(s, a) for batches,
-// by the folded form of kernels/potential (one source forward, one dot
-// product per query). Owns scratch memory: one per thread.
+// The potential of the shaped reward on a target task, Phi(s, a) for
+// batches, of one kind (method.hpp):
+//   z                 the paper's: the folded form of kernels/potential over Z;
+//   constant          Phi = the mean of Z's q-values, everywhere;
+//   shuffled          Z's q-values permuted across its embeddings (a
+//                     permutation drawn from `seed`);
+//   random-embedding  Z's q-values kept; Z's embeddings and the queries' both
+//                     taken from an untrained network of the embedding
+//                     network's shape (PyTorch init drawn from `seed`);
+//   source-value      no Z: DQN max_a Q_source(s, a) over the target's
+//                     torques the source also has; actor-critic
+//                     Q1_source(s, a) (critic_0's output).
+// Owns scratch memory: one per thread.
 class ShapingPotential {
  public:
-  // Checks that Z came from this source model (hash), that the embedding
-  // widths agree and that the target task's observations fit the source
-  // network; throws std::invalid_argument naming both sides otherwise.
-  ShapingPotential(SourceModel source, const ZSet& z, const Task& target);
+  // Checks that Z came from this source model (hash; Z may be null only for
+  // source-value), that the embedding widths agree and that the target
+  // task's observations and kind of actions fit the source network; throws
+  // std::invalid_argument naming both sides otherwise.
+  ShapingPotential(SourceModel source, const ZSet* z, const Task& target, PotentialKind kind, std::uint64_t seed);
+  // The paper's potential (kind z).
+  ShapingPotential(SourceModel source, const ZSet& z, const Task& target)
+      : ShapingPotential(std::move(source), &z, target, PotentialKind::Z, 0) {}
 
   // True if Phi depends on the action (actor-critic sources).
   bool takes_action() const { return source_.takes_action(); }
+  PotentialKind kind() const { return kind_; }
   const SourceModel& source() const { return source_; }
-  const PotentialModel& model() const { return potential_; }
+  // The network the queries are embedded with (kinds z, shuffled, random-embedding).
+  const Mlp<float>& query_net() const { return random_net_ ? *random_net_ : source_.embedding_net; }
+  // The Z model of kinds z, shuffled and random-embedding (throws for the others).
+  const PotentialModel& model() const;
 
-  // phi (B) = Phi(s_j, a_j) for obs (obs_dim x B) and torques (1 x B; ignored
-  // for DQN sources). phi_j depends on column j alone, whatever B.
+  // phi (B) = Phi(s_j, a_j) for obs (obs_dim x B) and torques (1 x B, the
+  // torques the target learner commands, in N m; ignored for DQN sources).
+  // phi_j depends on column j alone, whatever B.
   void evaluate(const Eigen::Ref<const Eigen::MatrixXf>& obs, const Eigen::Ref<const Eigen::MatrixXf>& torques,
                 Eigen::Ref<Eigen::VectorXf> phi);
   // The same for n observations stored feature-major like environment
@@ -102,10 +136,15 @@ class ShapingPotential {
 
  private:
   SourceModel source_;
-  PotentialModel potential_;
+  PotentialKind kind_;
+  std::optional<Mlp<float>> random_net_;     // random-embedding
+  std::optional<PotentialModel> potential_;  // z, shuffled, random-embedding
+  float constant_ = 0;                       // constant
+  std::vector<Eigen::Index> value_rows_;     // source-value, DQN: source outputs of the target's torques
   MlpScratch<float> scratch_;
-  Eigen::MatrixXf z_;    // [d x B]
-  Eigen::MatrixXf out_;  // source network output, unused
+  Eigen::MatrixXf units_;    // [1 x B] the source's scaled actions of the queries
+  Eigen::MatrixXf z_;        // [d x B]
+  Eigen::MatrixXf out_;      // source network output
   Eigen::MatrixXf obs_;      // [obs_dim x n] evaluate_feature_major's observations
   Eigen::MatrixXf torques_;  // [1 x n] its torques
   Eigen::VectorXf phi_;      // [n] its potentials

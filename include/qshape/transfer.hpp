@@ -1,6 +1,5 @@
-// The four methods of the study (DESIGN.md section 1, "Baselines"): what a
-// target run takes from its source, and the shaping term it adds to its TD
-// targets.
+// What a target run takes from its source (method.hpp names the methods;
+// docs/design.md, "Methods and controls", defines them):
 //
 //   scratch         fresh networks, raw rewards.
 //   direct          start from the source weights (discrete: output rows
@@ -13,12 +12,13 @@
 //   direct+shaping  both.
 //
 // Shaping, exactly: the gamma * Phi(s', a') term is zero on a terminal
-// transition and kept on a time-limit truncation; a' is the greedy action
-// for DQN (whose Phi does not depend on the action) and the target actor's
-// smoothed action for DDPG/TD3 (the action the TD target bootstraps on).
-// Shaping enters the TD target only: recorded returns are raw. Phi(s, a) is
-// computed once, when a transition enters the replay buffer (the source is
-// frozen); for DQN so is Phi(s'); for DDPG/TD3 Phi(s', a') is one batched
+// transition (terminal potential "zero"; "keep" keeps it, as the paper's
+// authors' code did) and kept on a time-limit truncation; a' is the greedy
+// action for DQN (whose Phi does not depend on the action) and the target
+// actor's smoothed action for DDPG/TD3 (the action the TD target bootstraps
+// on). Shaping enters the TD target only: recorded returns are raw. Phi(s, a)
+// is computed once, when a transition enters the replay buffer (the source
+// is frozen); for DQN so is Phi(s'); for DDPG/TD3 Phi(s', a') is one batched
 // source-critic forward per update.
 #pragma once
 
@@ -28,22 +28,16 @@
 #include <string>
 #include <vector>
 
+#include "qshape/method.hpp"
 #include "qshape/mlp.hpp"
 #include "qshape/source_model.hpp"
 #include "qshape/task.hpp"
 
 namespace qshape {
 
-// The method names, in the study's order.
-const std::vector<std::string>& method_names();
-// Throws std::invalid_argument naming an unknown method and the known ones.
-void check_method(const std::string& method);
-bool method_uses_source_weights(const std::string& method);  // direct, direct+shaping
-bool method_uses_shaping(const std::string& method);         // shaping, direct+shaping
-
 // Everything a target run takes from its source; default-constructed = scratch.
 struct Transfer {
-  std::string method = "scratch";
+  MethodSpec spec;                            // the method and its options
   std::optional<ShapingPotential> potential;  // shaping methods
   double shaping_scale = 1;                   // the factor on the shaping term
   std::optional<Mlp<float>> initial_q;        // direct (dqn): source Q-network on the target's actions
@@ -62,12 +56,14 @@ struct TargetLearner {
   double shaping_scale = 1;
 };
 
-// Builds the Transfer of `method` for a target run of `learner` on `target`:
-// nothing for scratch; the source weights for direct (direct_transfer.hpp:
-// output rows matched by torque for DQN; actor and critics as they are for
-// DDPG/TD3, hidden sizes must equal the target's net_arch); the potential
-// for shaping (which checks that Z came from this source and fits the
-// target). `seed` seeds the fresh output rows of a discrete superset target.
+// Builds the Transfer of the method labelled `method` (method.hpp) for a
+// target run of `learner` on `target`: nothing for scratch; the source
+// weights for direct (direct_transfer.hpp: output rows matched by torque for
+// DQN; actor and critics as they are for DDPG/TD3, hidden sizes must equal
+// the target's net_arch); the potential of the method's kind for shaping
+// (which checks that Z came from this source and fits the target; the
+// source-value potential needs no Z). `seed` seeds the fresh output rows of
+// a discrete superset target and the controls' permutation and network.
 // A DQN target needs a DQN source, a DDPG/TD3 target a DDPG/TD3 source.
 // Throws std::invalid_argument naming both sides on any source/target
 // mismatch, and if a method lacks its inputs (shaping without Z, any
@@ -75,21 +71,24 @@ struct TargetLearner {
 Transfer make_transfer(const std::string& method, const TargetLearner& learner, const Task& target,
                        const SourceModel* source, const ZSet* z, std::uint64_t seed);
 
-// target_j += scale * (gamma * (1 - terminated_j) * phi_next_j - phi_j): the
-// shaping term F of R' = R + F, added to a TD target r + gamma * (1 - d) * V'.
+// target_j += scale * (gamma * (1 - terminated_j) * phi_next_j - phi_j) (the
+// terminal potential zeroed), or scale * (gamma * phi_next_j - phi_j) (kept):
+// the shaping term F of R' = R + F, added to a TD target r + gamma * (1 - d) * V'.
 // All rows are (1 x B). Throws std::invalid_argument on other shapes.
 template <class Scalar>
 void add_shaping_term(Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>> target,
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& terminated,
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& phi,
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& phi_next,
-                      double gamma, double scale);
+                      double gamma, double scale, TerminalPotential terminal = TerminalPotential::Zero);
 
 extern template void add_shaping_term<float>(Eigen::Ref<Eigen::MatrixXf>, const Eigen::Ref<const Eigen::MatrixXf>&,
                                              const Eigen::Ref<const Eigen::MatrixXf>&,
-                                             const Eigen::Ref<const Eigen::MatrixXf>&, double, double);
+                                             const Eigen::Ref<const Eigen::MatrixXf>&, double, double,
+                                             TerminalPotential);
 extern template void add_shaping_term<double>(Eigen::Ref<Eigen::MatrixXd>, const Eigen::Ref<const Eigen::MatrixXd>&,
                                               const Eigen::Ref<const Eigen::MatrixXd>&,
-                                              const Eigen::Ref<const Eigen::MatrixXd>&, double, double);
+                                              const Eigen::Ref<const Eigen::MatrixXd>&, double, double,
+                                              TerminalPotential);
 
 }  // namespace qshape

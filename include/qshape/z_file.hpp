@@ -1,11 +1,11 @@
 // Sampling the set Z from a trained source agent, and the Z file that keeps
-// it (DESIGN.md section 1, step 2; layout: docs/hdf5_layout.md, "Z file").
+// it (layout: docs/hdf5_layout.md, "Z file").
 //
 // sample_z rolls out the source policy on the SOURCE task for n episodes as
 // one batch of n environments (env i runs exactly one episode, episode id i;
 // whatever the auto-reset starts afterwards is ignored) and records per
 // visited pair (s, a) the embedding (DQN: z(s) of the Q-network; actor-critic:
-// z(s, a) of critic_0 with the torque actually applied) and Q_source(s, a),
+// z(s, a) of critic_0 with the scaled action taken) and Q_source(s, a),
 // plus the trajectories themselves. The Z file stores the trajectories in the
 // Minari dataset layout, so offline-RL tools can read the source data, and
 // the Z arrays under /z.
@@ -22,7 +22,9 @@
 namespace qshape {
 
 inline constexpr std::string_view kZFormat = "qshape-z";
-inline constexpr std::int64_t kZFormatVersion = 1;
+// Version 2: actor-critic embeddings read scaled actions; /z/states and
+// /z/actions hold each pair's s and a.
+inline constexpr std::int64_t kZFormatVersion = 2;
 
 // How the source agent acts while Z is sampled.
 struct SourcePolicy {
@@ -98,7 +100,8 @@ struct ZFile {
 };
 
 // Reads the Z arrays of a Z file; throws std::runtime_error naming the file
-// if it is not a qshape-z file of version 1 or is malformed.
+// if it is not a qshape-z file of versions 1 to 2 or is malformed (an
+// actor-critic Z of version 1 is refused: its embeddings read torques).
 ZSet load_z_file(const std::string& path);
 // Reads the Z arrays and the trajectories; throws as load_z_file.
 ZFile read_z_file(const std::string& path);

@@ -59,10 +59,11 @@ std::vector<double> linspace(double low, double high, std::size_t n) {
 }
 
 // The M torques of an actor-critic grid: y_k = -1 + 2k / (M - 1) (y = 0 for
-// M = 1) of the actor's scaled space, placed by UnitActionMap, so they are
-// evenly spaced along the union of the target intervals laid end to end.
-std::vector<double> grid_torques(const Task& target, std::size_t m) {
-  const UnitActionMap map(target.action_space);
+// M = 1) placed by the rescale map, so they are evenly spaced along the union
+// of the target intervals laid end to end, whatever the target's own map.
+std::vector<double> grid_torques(Task target, std::size_t m) {
+  target.action_map = ActionMapKind::Rescale;
+  const UnitActionMap map(target);
   std::vector<double> torques(m);
   for (std::size_t k = 0; k < m; ++k)
     torques[k] = map.torque(m == 1 ? 0.0 : -1.0 + 2.0 * static_cast<double>(k) / static_cast<double>(m - 1));
@@ -113,20 +114,22 @@ void run_potential(const PotentialOptions& o) {
   // Query q = (i * N + j) * M + k: state (i, j), torque k; phi in that order is (N, N, M) row-major.
   const std::size_t points = n * n, queries = points * m;
   std::vector<float> phi(queries), phi_explicit(queries);
-  Eigen::MatrixXf obs, torque_row, embeddings, out;
+  Eigen::MatrixXf obs, torque_row, unit_row, embeddings, out;
   MlpScratch<float> scratch;
   for (std::size_t start = 0; start < queries; start += kChunk) {
     const auto count = static_cast<Eigen::Index>(std::min<std::size_t>(kChunk, queries - start));
     obs.resize(static_cast<Eigen::Index>(obs_dim), count);
     torque_row.resize(1, count);
+    unit_row.resize(with_actions ? 1 : 0, count);
     for (Eigen::Index c = 0; c < count; ++c) {
       const std::size_t q = start + static_cast<std::size_t>(c);
       obs.col(c) = Eigen::Map<const Eigen::VectorXf>(states.data() + (q / m) * obs_dim,
                                                      static_cast<Eigen::Index>(obs_dim));
       torque_row(0, c) = with_actions ? static_cast<float>(torques[q % m]) : 0.0f;
+      if (with_actions) unit_row(0, c) = source.unit_action(torques[q % m]);
     }
     potential.evaluate(obs, torque_row, Eigen::Map<Eigen::VectorXf>(phi.data() + start, count));
-    potential.source().embed(obs, torque_row, embeddings, out, scratch);
+    potential.source().embed(obs, unit_row, embeddings, out, scratch);
     explicit_model.explicit_form(Eigen::Map<Eigen::VectorXf>(phi_explicit.data() + start, count), embeddings);
   }
   double max_difference = 0;
@@ -173,8 +176,10 @@ void run_potential(const PotentialOptions& o) {
   root.write<float>("states", states, points, obs_dim);
   h5::Shape shape{n, n};
   if (with_actions) {
-    std::vector<float> torque_values(torques.begin(), torques.end());
+    std::vector<float> torque_values(torques.begin(), torques.end()), unit_values;
+    for (const double torque : torques) unit_values.push_back(source.unit_action(torque));
     root.write<float>("torques", torque_values);
+    root.write<float>("source_actions", unit_values);
     shape.push_back(m);
   }
   h5x::write_float_array(root, "phi", phi, shape);

@@ -14,6 +14,7 @@
 #include "qshape/run_file.hpp"
 #include "qshape/settings.hpp"
 #include "qshape/task.hpp"
+#include "qshape/text.hpp"
 #include "qshape/transfer.hpp"
 #include "qshape/z_file.hpp"
 
@@ -28,7 +29,9 @@ struct TrainOptions {
   std::uint64_t seed = 0;
   std::int64_t steps = 0;
   std::string out;
-  std::string method = "scratch";
+  std::string method = "scratch";  // a method label (method.hpp)
+  std::string potential;           // --potential, over the label's
+  std::string terminal_potential;  // --terminal-potential, over the label's
   std::string source;  // source run file, for every method but scratch
   std::string z;       // Z file, for the shaping methods
   std::string config_file;
@@ -61,14 +64,26 @@ void print_start(const TrainOptions& o, const Task& task, std::int64_t total_tim
                static_cast<long long>(total_timesteps));
 }
 
+// The method's label: --method with --potential and --terminal-potential applied.
+std::string method_label(const TrainOptions& o) {
+  MethodSpec spec = parse_method(o.method);
+  if ((!o.potential.empty() || !o.terminal_potential.empty()) && !spec.uses_shaping())
+    throw std::invalid_argument("--potential and --terminal-potential apply to shaping methods, not " + o.method);
+  if (!o.potential.empty()) spec.potential = potential_by_name(o.potential);
+  if (!o.terminal_potential.empty()) spec.terminal = terminal_potential_by_name(o.terminal_potential);
+  return spec.label();
+}
+
 // The method's inputs: the source model and Z, checked against each other
 // and against the target before any training.
 Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetLearner& learner) {
-  check_method(o.method);
-  if (o.method == "scratch" && (!o.source.empty() || !o.z.empty()))
+  const MethodSpec spec = parse_method(o.method);
+  if (spec.method == Method::Scratch && (!o.source.empty() || !o.z.empty()))
     throw std::invalid_argument("method scratch takes no --source or --z");
-  if (!method_uses_shaping(o.method) && !o.z.empty())
+  if (!spec.uses_shaping() && !o.z.empty())
     throw std::invalid_argument("method " + o.method + " does not shape rewards; --z is only for shaping methods");
+  if (spec.uses_shaping() && spec.potential == PotentialKind::SourceValue && !o.z.empty())
+    throw std::invalid_argument("method " + o.method + " uses no Z; drop --z");
   std::optional<SourceModel> source;
   std::optional<ZSet> z;
   if (!o.source.empty()) source = SourceModel::load(o.source);
@@ -78,7 +93,7 @@ Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetL
 
 RunInfo run_info(const TrainOptions& o, const Task& task, const Transfer& transfer, std::string config_toml) {
   return {task.name, o.algo, o.method, o.seed, std::move(config_toml), transfer.source_model, transfer.source_hash,
-          method_uses_shaping(o.method) ? o.z : std::string()};
+          parse_method(o.method).uses_shaping() ? o.z : std::string()};
 }
 
 void print_summary(const std::string& out, const TrainCurves& curves) {
@@ -118,7 +133,8 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   print_summary(o.out, run.curves);
 }
 
-void run_train(const TrainOptions& o) {
+void run_train(TrainOptions o) {
+  o.method = method_label(o);
   const Task task = find_task(o.task, read_user_tasks(o.task_files));
   check_output_path("--out", o.out);
   if (o.algo == "dqn")
@@ -150,7 +166,12 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--seed", o->seed, "seed of the run")->capture_default_str();
   cmd->add_option("--steps", o->steps, "environment steps (overrides total_timesteps)")->check(kPositive);
   cmd->add_option("--out", o->out, "run file to write")->required();
-  cmd->add_option("--method", o->method, "scratch, direct, shaping or direct+shaping")->capture_default_str();
+  cmd->add_option("--method", o->method,
+                  "method label: " + joined(method_names()) + ", with options, e.g. shaping:shuffled:keep")
+      ->capture_default_str();
+  cmd->add_option("--potential", o->potential, "shaping potential: " + joined(potential_names()) + " (default z)");
+  cmd->add_option("--terminal-potential", o->terminal_potential,
+                  "Phi at a terminal state: zero (default) or keep");
   cmd->add_option("--source", o->source, "source run file (methods direct, shaping, direct+shaping)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--z", o->z, "Z file sampled from the source (qshape sample-z; shaping methods)")

@@ -19,9 +19,6 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr std::size_t kActionDim = PendulumSpec::kActionDim;
 
 // Stream domains (rng.hpp) of a run's randomness.
-constexpr std::uint64_t kInitDomain = 21;      // network init: index 0 the actor, 1 + i critic i
-constexpr std::uint64_t kAgentDomain = 22;     // warm-up actions, exploration noise, minibatches, target noise
-constexpr std::uint64_t kEvalSeedDomain = 23;  // seeds of evaluation batches
 
 // SB3 OrnsteinUhlenbeckActionNoise defaults.
 constexpr double kOuTheta = 0.15;
@@ -63,11 +60,11 @@ PendulumBatch<float> make_env(const std::string& who, const Task& task, std::siz
   return PendulumBatch<float>(n, seed, PendulumParams{}, task.action_space);
 }
 
-UnitActionMap checked_map(const ActorCriticConfig& config, const ActionSpace& space) {
+UnitActionMap checked_map(const ActorCriticConfig& config, const Task& task) {
   check_config(config);
-  if (space.is_discrete())
-    throw std::invalid_argument(config.algo + " needs a continuous action space, got " + space.describe());
-  return UnitActionMap(space);
+  if (task.action_space.is_discrete())
+    throw std::invalid_argument(config.algo + " needs a continuous action space, got " + task.action_space.describe());
+  return UnitActionMap(task);
 }
 
 // y <- tanh(y) entry by entry with std::tanh (Eigen's packet tanh is a
@@ -215,23 +212,6 @@ TargetLearner target_learner(const ActorCriticConfig& c) {
           .num_critics = c.num_critics(), .shaping_scale = c.shaping_scale};
 }
 
-UnitActionMap::UnitActionMap(const ActionSpace& space) {
-  if (space.is_discrete())
-    throw std::invalid_argument("UnitActionMap needs a continuous action space, got " + space.describe());
-  intervals_ = space.intervals();
-  for (const auto& interval : intervals_) {
-    starts_.push_back(total_length_);
-    total_length_ += interval.high - interval.low;
-  }
-}
-
-double UnitActionMap::torque(double y) const {
-  const double s = (std::clamp(y, -1.0, 1.0) + 1.0) * 0.5 * total_length_;
-  std::size_t k = 0;
-  while (k + 1 < intervals_.size() && s > starts_[k] + (intervals_[k].high - intervals_[k].low)) ++k;
-  return std::clamp(intervals_[k].low + (s - starts_[k]), intervals_[k].low, intervals_[k].high);
-}
-
 template <class Scalar>
 void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
                         Eigen::Ref<ActorCriticMatrix<Scalar>> y, MlpScratch<Scalar>& scratch) {
@@ -253,29 +233,29 @@ void add_target_policy_noise(Eigen::Ref<ActorCriticMatrix<Scalar>> y, double std
 template <class Scalar>
 void stack_critic_input(Eigen::Ref<ActorCriticMatrix<Scalar>> x,
                         const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
-                        const Eigen::Ref<const ActorCriticMatrix<Scalar>>& torques) {
-  if (x.rows() != obs.rows() + torques.rows() || x.cols() != obs.cols() || torques.cols() != obs.cols())
+                        const Eigen::Ref<const ActorCriticMatrix<Scalar>>& actions) {
+  if (x.rows() != obs.rows() + actions.rows() || x.cols() != obs.cols() || actions.cols() != obs.cols())
     throw std::invalid_argument("stack_critic_input: x is " + std::to_string(x.rows()) + " x " +
                                 std::to_string(x.cols()) + ", obs " + std::to_string(obs.rows()) + " x " +
-                                std::to_string(obs.cols()) + ", torques " + std::to_string(torques.rows()) + " x " +
-                                std::to_string(torques.cols()) + "; expected (obs + torques rows) x B each");
-  const Eigen::Index b = obs.cols(), d = obs.rows(), a = torques.rows(), ld = x.outerStride();
+                                std::to_string(obs.cols()) + ", actions " + std::to_string(actions.rows()) + " x " +
+                                std::to_string(actions.cols()) + "; expected (obs + actions rows) x B each");
+  const Eigen::Index b = obs.cols(), d = obs.rows(), a = actions.rows(), ld = x.outerStride();
   copy_block<Scalar>(x.data(), ld, obs.data(), obs.outerStride(), d, b);
-  copy_block<Scalar>(x.data() + d, ld, torques.data(), torques.outerStride(), a, b);
+  copy_block<Scalar>(x.data() + d, ld, actions.data(), actions.outerStride(), a, b);
 }
 
 template <class Scalar>
 ActorCriticAgent<Scalar>::ActorCriticAgent(const ActorCriticConfig& config, std::size_t obs_dim,
-                                           const ActionSpace& space, std::uint64_t seed)
-    : config_(config), map_(checked_map(config, space)), obs_dim_(static_cast<Eigen::Index>(obs_dim)),
+                                           const Task& task, std::uint64_t seed)
+    : config_(config), map_(checked_map(config, task)), obs_dim_(static_cast<Eigen::Index>(obs_dim)),
       action_dim_(static_cast<Eigen::Index>(kActionDim)),
       actor_(layer_sizes(obs_dim, config.net_arch_actor, kActionDim)), target_actor_(actor_.sizes()),
       actor_adam_(actor_.parameter_count(), AdamOptions{.lr = config.learning_rate}) {
-  RandomStream actor_init(stream_key(seed, 0, kInitDomain));
+  RandomStream actor_init(stream_key(seed, 0, kActorCriticInitDomain));
   actor_.reset_parameters(actor_init);
   hard_update(target_actor_, actor_);
   for (std::size_t i = 0; i < config_.num_critics(); ++i) {
-    RandomStream init(stream_key(seed, 1 + i, kInitDomain));
+    RandomStream init(stream_key(seed, 1 + i, kActorCriticInitDomain));
     critics_.emplace_back(layer_sizes(obs_dim + kActionDim, config.net_arch_critic, 1), init);
     target_critics_.push_back(critics_.back());
     critic_adams_.emplace_back(critics_.back().parameter_count(), AdamOptions{.lr = config.learning_rate});
@@ -300,9 +280,8 @@ void ActorCriticAgent<Scalar>::td_target(const ConstMatrixRef& next_obs, const C
   next_y_.resize(action_dim_, b);
   actor_unit_actions<Scalar>(target_actor_, next_obs, next_y_, scratch_);
   add_target_policy_noise<Scalar>(next_y_, config_.target_policy_noise, config_.target_noise_clip, rng);
-  to_torques<Scalar>(map_, next_y_, next_torque_);
   critic_in_.resize(obs_dim_ + action_dim_, b);
-  stack_critic_input<Scalar>(critic_in_, next_obs, next_torque_);
+  stack_critic_input<Scalar>(critic_in_, next_obs, next_y_);
   min_next_q_.resize(1, b);
   next_q_.resize(1, b);
   for (std::size_t i = 0; i < target_critics_.size(); ++i) {
@@ -314,11 +293,11 @@ void ActorCriticAgent<Scalar>::td_target(const ConstMatrixRef& next_obs, const C
 }
 
 template <class Scalar>
-double ActorCriticAgent<Scalar>::critic_loss_gradient(const ConstMatrixRef& obs, const ConstMatrixRef& torques,
+double ActorCriticAgent<Scalar>::critic_loss_gradient(const ConstMatrixRef& obs, const ConstMatrixRef& actions,
                                                       const ConstMatrixRef& target) {
   const Eigen::Index b = obs.cols();
   critic_in_.resize(obs_dim_ + action_dim_, b);
-  stack_critic_input<Scalar>(critic_in_, obs, torques);
+  stack_critic_input<Scalar>(critic_in_, obs, actions);
   d_q_.resize(1, b);
   double loss = 0;
   for (auto& critic : critics_) {
@@ -334,19 +313,16 @@ double ActorCriticAgent<Scalar>::actor_loss_gradient(const ConstMatrixRef& obs) 
   const Eigen::Index b = obs.cols();
   y_ = actor_.forward(obs);
   tanh_in_place<Scalar>(y_);
-  to_torques<Scalar>(map_, y_, pi_torques_);
   critic_in_.resize(obs_dim_ + action_dim_, b);
-  stack_critic_input<Scalar>(critic_in_, obs, pi_torques_);
+  stack_critic_input<Scalar>(critic_in_, obs, y_);
   Mlp<Scalar>& critic = critics_.front();
   const auto q = critic.forward(critic_in_);
   double sum = 0;
   for (Eigen::Index j = 0; j < b; ++j) sum += static_cast<double>(q(0, j));
-  // d(-mean q)/dq = -1/B; back through critic 1 to its action rows, the
-  // map's slope and tanh (1 - y^2).
+  // d(-mean q)/dq = -1/B; back through critic 1 to its action rows and tanh (1 - y^2).
   d_q_.setConstant(1, b, static_cast<Scalar>(-1.0 / static_cast<double>(b)));
   critic.backward(d_q_, BackwardOptions{.param_grads = false, .input_grad = true});
-  const auto slope = static_cast<Scalar>(map_.slope());
-  d_pre_ = (critic.input_gradient().bottomRows(action_dim_).array() * slope) * (Scalar(1) - y_.array().square());
+  d_pre_ = critic.input_gradient().bottomRows(action_dim_).array() * (Scalar(1) - y_.array().square());
   actor_.backward(d_pre_);
   return -sum / static_cast<double>(b);
 }
@@ -357,23 +333,24 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
     throw std::invalid_argument("actor-critic train_step: minibatch actions are " +
                                 std::to_string(batch.actions.rows()) + " x " + std::to_string(batch.actions.cols()) +
                                 ", expected " + std::to_string(action_dim_) + " x " +
-                                std::to_string(batch.obs.cols()) + " (continuous actions in torque units)");
+                                std::to_string(batch.obs.cols()) + " (scaled continuous actions)");
   // The float agent reads the minibatch where it lies; the double agent
   // (tests, gradient checks) works on converted copies.
-  const auto run = [&](const ConstMatrixRef& obs, const ConstMatrixRef& torques, const ConstMatrixRef& next_obs,
+  const auto run = [&](const ConstMatrixRef& obs, const ConstMatrixRef& actions, const ConstMatrixRef& next_obs,
                        const ConstMatrixRef& rewards, const ConstMatrixRef& terminated) {
     td_target(next_obs, rewards, terminated, rng, target_);
     if (potential_) {
       if (batch.phi.size() != batch.obs.cols())
         throw std::logic_error("actor-critic train_step: shaping needs the minibatch's cached potentials phi");
-      // Phi(s', a') at the action td_target bootstrapped on (next_torque_).
+      // Phi(s', a') at the torque of the action td_target bootstrapped on.
+      to_torques<Scalar>(map_, next_y_, next_torque_);
       phi_next_float_.resize(batch.obs.cols());
       potential_->evaluate(batch.next_obs, next_torque_.template cast<float>(), phi_next_float_);
       phi_next_ = phi_next_float_.transpose().template cast<Scalar>();
       phi_ = batch.phi.template cast<Scalar>();
-      add_shaping_term<Scalar>(target_, terminated, phi_, phi_next_, config_.gamma, shaping_scale_);
+      add_shaping_term<Scalar>(target_, terminated, phi_, phi_next_, config_.gamma, shaping_scale_, terminal_);
     }
-    ActorCriticStep step{critic_loss_gradient(obs, torques, target_), false, std::nan("")};
+    ActorCriticStep step{critic_loss_gradient(obs, actions, target_), false, std::nan("")};
     for (std::size_t i = 0; i < critics_.size(); ++i)
       critic_adams_[i].step(critics_[i].parameters(), critics_[i].gradients());
     ++num_updates_;
@@ -390,20 +367,21 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
     return run(batch.obs, batch.actions, batch.next_obs, batch.rewards, batch.terminated);
   } else {
     obs_ = batch.obs.template cast<Scalar>();
-    torques_ = batch.actions.template cast<Scalar>();
+    actions_ = batch.actions.template cast<Scalar>();
     next_obs_ = batch.next_obs.template cast<Scalar>();
     rewards_ = batch.rewards.template cast<Scalar>();
     terminated_ = batch.terminated.template cast<Scalar>();
-    return run(obs_, torques_, next_obs_, rewards_, terminated_);
+    return run(obs_, actions_, next_obs_, rewards_, terminated_);
   }
 }
 
 template <class Scalar>
-void ActorCriticAgent<Scalar>::enable_shaping(ShapingPotential* potential, double scale) {
+void ActorCriticAgent<Scalar>::enable_shaping(ShapingPotential* potential, double scale, TerminalPotential terminal) {
   if (!potential || !potential->takes_action())
     throw std::invalid_argument("actor-critic shaping needs an actor-critic source (embeddings z(s, a))");
   potential_ = potential;
   shaping_scale_ = scale;
+  terminal_ = terminal;
 }
 
 template <class Scalar>
@@ -451,7 +429,7 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
                                 std::to_string(actor.output_size()) + " does not fit task '" + task.name + "' (" +
                                 std::to_string(env.kObsDim) + " observations, " + std::to_string(kActionDim) +
                                 " action)");
-  const UnitActionMap map(task.action_space);
+  const UnitActionMap map(task);
   const auto cols = static_cast<Eigen::Index>(n);
   std::vector<double> returns(n, 0.0);
   std::vector<bool> finished(n, false);
@@ -484,10 +462,10 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   const auto n = static_cast<std::size_t>(c.n_envs);
   auto env = make_env(c.algo, task, n, seed);
   const std::size_t obs_dim = env.kObsDim;
-  run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task.action_space, seed);
+  run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task, seed);
   if (transfer && transfer->initial_actor) run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
-  if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale);
+  if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale, transfer->spec.terminal);
   // With shaping the buffer caches Phi(s, a); its phi_next column stays 0,
   // since Phi(s', a') depends on the current target actor.
   run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
@@ -499,14 +477,14 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   ReplayBuffer& buffer = *run.buffer;
   TrainCurves& curves = run.curves;
   const UnitActionMap& map = agent.action_map();
-  RandomStream rng(stream_key(seed, 0, kAgentDomain));
-  const std::uint64_t eval_seed_base = stream_key(seed, 0, kEvalSeedDomain);
+  RandomStream rng(stream_key(seed, 0, kActorCriticAgentDomain));
+  const std::uint64_t eval_seed_base = stream_key(seed, 0, kActorCriticEvalSeedDomain);
   ExplorationNoise noise(c.action_noise, c.action_noise_std, n);
 
   std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<float> unit(kActionDim * n);                          // [action_dim][n] scaled actions y
-  std::vector<float> torques(kActionDim * n);                       // [action_dim][n] map(y)
+  std::vector<float> torques(kActionDim * n);                       // [action_dim][n] the torques y commands
   std::vector<float> phi(potential ? n : 0), phi_next(phi.size());   // shaping: Phi(s, a); 0
   Minibatch minibatch;
 
@@ -540,7 +518,7 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
       buffer.add_batch({.n = n,
                         .obs = obs,
                         .next_obs = next_obs,
-                        .actions = torques,
+                        .actions = unit,
                         .rewards = {env.out.reward.data(), n},
                         .terminated = {env.out.terminated.data(), n},
                         .truncated = {env.out.truncated.data(), n},

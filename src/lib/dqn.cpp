@@ -17,9 +17,6 @@ constexpr std::int64_t kMaxInt = std::numeric_limits<std::int64_t>::max();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // Stream domains (rng.hpp) of a run's randomness.
-constexpr std::uint64_t kInitDomain = 11;     // network initialisation
-constexpr std::uint64_t kAgentDomain = 12;    // exploration and minibatch sampling
-constexpr std::uint64_t kEvalSeedDomain = 13; // seeds of evaluation batches
 
 std::vector<Eigen::Index> layer_sizes(std::size_t obs_dim, const std::vector<std::int64_t>& arch, std::size_t out) {
   std::vector<Eigen::Index> sizes{static_cast<Eigen::Index>(obs_dim)};
@@ -170,7 +167,7 @@ double dqn_exploration_rate(const DqnConfig& c, double progress) {
 DqnAgent::DqnAgent(const DqnConfig& config, std::size_t obs_dim, std::size_t num_actions, std::uint64_t seed)
     : config_(config), q_(layer_sizes(obs_dim, config.net_arch, num_actions)), target_(q_.sizes()),
       adam_(q_.parameter_count(), AdamOptions{.lr = config.learning_rate}) {
-  RandomStream init(stream_key(seed, 0, kInitDomain));
+  RandomStream init(stream_key(seed, 0, kDqnInitDomain));
   q_.reset_parameters(init);
   target_.parameters() = q_.parameters();
 }
@@ -202,7 +199,8 @@ double DqnAgent::train_step(const Minibatch& batch) {
   if (shaping_) {
     if (batch.phi.size() != b || batch.phi_next.size() != b)
       throw std::logic_error("dqn train_step: shaping needs the minibatch's cached potentials phi and phi_next");
-    add_shaping_term<float>(td_target_, batch.terminated, batch.phi, batch.phi_next, config_.gamma, shaping_scale_);
+    add_shaping_term<float>(td_target_, batch.terminated, batch.phi, batch.phi_next, config_.gamma, shaping_scale_,
+                            terminal_);
   }
   const auto q = q_.forward(batch.obs);
   q_taken_.resize(1, b);
@@ -226,8 +224,9 @@ void DqnAgent::update_target() {
     target_.parameters() = tau * q_.parameters() + (1.0f - tau) * target_.parameters();
 }
 
-void DqnAgent::enable_shaping(double scale) {
+void DqnAgent::enable_shaping(double scale, TerminalPotential terminal) {
   shaping_ = true;
+  terminal_ = terminal;
   shaping_scale_ = scale;
 }
 
@@ -289,15 +288,15 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
     if (potential->takes_action())
       throw std::invalid_argument("dqn shaping needs a DQN source (state embeddings z(s)), got a " +
                                   potential->source().info.algo + " source");
-    run.agent->enable_shaping(transfer->shaping_scale);
+    run.agent->enable_shaping(transfer->shaping_scale, transfer->spec.terminal);
   }
   run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{
       .capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = obs_dim, .potentials = potential != nullptr});
   DqnAgent& agent = *run.agent;
   ReplayBuffer& buffer = *run.buffer;
   TrainCurves& curves = run.curves;
-  RandomStream rng(stream_key(seed, 0, kAgentDomain));
-  const std::uint64_t eval_seed_base = stream_key(seed, 0, kEvalSeedDomain);
+  RandomStream rng(stream_key(seed, 0, kDqnAgentDomain));
+  const std::uint64_t eval_seed_base = stream_key(seed, 0, kDqnEvalSeedDomain);
 
   std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition

@@ -68,7 +68,7 @@ void run_source(const GridConfig& grid, const RunSpec& run, RunOutcome& out) {
   out.model_hash = source.model_hash;
   ZRollout rollout;
   out.z = sample_z(source, grid.z.episodes, stream_key(run.seed, run.cell, kZSeedDomain),
-                   z_policy(grid.z.policy, cell.source_config), &rollout);
+                   z_policy(cell.z_policy, cell.source_config), &rollout);
   out.z_rollout = std::move(rollout);
 }
 

@@ -10,7 +10,9 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "qshape/method.hpp"
 #include "qshape/task.hpp"
+#include "qshape/text.hpp"
 #include "qshape/z_file.hpp"
 
 namespace qshape {
@@ -22,11 +24,6 @@ constexpr std::int64_t kMaxSeeds = 1'000'000;
 
 const std::vector<std::string> kAlgos = {"dqn", "td3", "ddpg"};
 
-std::string joined(const std::vector<std::string>& names) {
-  std::string s;
-  for (const auto& n : names) s += (s.empty() ? "" : ", ") + n;
-  return s;
-}
 
 bool contains(const std::vector<std::string>& names, const std::string& name) {
   return std::find(names.begin(), names.end(), name) != names.end();
@@ -237,7 +234,10 @@ class Parser {
     std::map<std::string, std::string> names;  // name -> where
     for (const auto& node : *cell_array) {
       CellSpec cell = parse_cell(*node.as_table());
-      check_z_policy(grid.z.policy, cell);
+      if (cell.z_policy.empty()) {
+        check_z_policy(grid.z.policy, cell, z_policy_node_);
+        cell.z_policy = grid.z.policy;
+      }
       if (const auto it = names.find(cell.name); it != names.end())
         throw std::invalid_argument(cell.where + ": cell name '" + cell.name + "' is already used by the cell at " +
                                     it->second + "; give one of them a distinct name = \"...\"");
@@ -252,7 +252,8 @@ class Parser {
   CellSpec parse_cell(const toml::table& table) const {
     static const std::vector<std::string> known = {"name",         "algo",         "source_task", "target_task",
                                                    "preset",       "source_steps", "target_steps", "methods",
-                                                   "overrides",    "source_overrides", "target_overrides"};
+                                                   "z_policy",     "overrides",    "source_overrides",
+                                                   "target_overrides"};
     CellSpec cell;
     cell.where = where(table);
     const std::string context = "[[cell]]";
@@ -295,19 +296,26 @@ class Parser {
     if (const toml::node* methods = table.get("methods")) {
       const auto* list = methods->as_array();
       if (!list) fail(*methods, "methods must be a list of strings, got " + type_name(*methods));
-      if (list->empty())
-        fail(*methods, "methods = [] lists no method; known methods: " + joined(transfer_method_names()));
+      if (list->empty()) fail(*methods, "methods = [] lists no method; known methods: " + joined(method_names()));
       for (const auto& e : *list) {
         const auto* s = e.as_string();
         if (!s) fail(*methods, "methods must be a list of strings, got an entry that is " + type_name(e));
-        const std::string m = s->get();
-        if (!contains(transfer_method_names(), m))
-          fail(*methods, "unknown method '" + m + "'; known methods: " + joined(transfer_method_names()));
-        if (contains(cell.methods, m)) fail(*methods, "method '" + m + "' is listed twice");
-        cell.methods.push_back(m);
+        std::string label;
+        try {
+          label = parse_method(s->get()).label();
+        } catch (const std::invalid_argument& error) {
+          fail(e, error.what());
+        }
+        if (contains(cell.methods, label))
+          fail(e, "method '" + s->get() + "' is listed twice (as '" + label + "')");
+        cell.methods.push_back(label);
       }
     } else {
-      cell.methods = transfer_method_names();
+      cell.methods = method_names();
+    }
+    if (const toml::node* policy = table.get("z_policy")) {
+      cell.z_policy = string_of(*policy, "z_policy");
+      check_z_policy(cell.z_policy, cell, policy);
     }
 
     const toml::node& preset = required(table, "preset", context, "data/presets/" + cell.algo + "/<preset>.toml");
@@ -385,12 +393,12 @@ class Parser {
 
   // "greedy" and "behaviour" fit every algo; explicit policies are checked
   // against each cell's algo by SourcePolicy::parse.
-  void check_z_policy(const std::string& policy, const CellSpec& cell) const {
+  void check_z_policy(const std::string& policy, const CellSpec& cell, const toml::node* node) const {
     if (policy == "greedy" || policy == "behaviour") return;
     try {
       SourcePolicy::parse(policy, cell.algo);
     } catch (const std::invalid_argument& e) {
-      fail(*z_policy_node_, "z." + std::string(e.what()) + " for cell " + cell.name +
+      fail(*node, "z." + std::string(e.what()) + " for cell " + cell.name +
                                 "; or use \"greedy\" or \"behaviour\" (the source's training exploration)");
     }
   }
@@ -431,11 +439,6 @@ class Parser {
 };
 
 }  // namespace
-
-const std::vector<std::string>& transfer_method_names() {
-  static const std::vector<std::string> names = {"scratch", "direct", "shaping", "direct+shaping"};
-  return names;
-}
 
 std::vector<const RunSpec*> GridConfig::runs_of(RunRole role) const {
   std::vector<const RunSpec*> out;

@@ -20,6 +20,7 @@ void write_run(const h5::Group& group, const GridConfig& grid, const RunSpec& ru
   group.set_attr_string("role", run.role == RunRole::Source ? "source" : "target");
   group.set_attr_string("algo", cell.algo);
   group.set_attr_string("method", run.method);
+  if (run.role == RunRole::Target) write_method_attributes(group, run.method);
   group.set_attr_int("seed", static_cast<std::int64_t>(run.seed));
   group.set_attr_string("task", run.task);
   group.set_attr_string("source_task", cell.source_task);

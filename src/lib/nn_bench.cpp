@@ -169,8 +169,8 @@ ActorCriticUpdateBench::ActorCriticUpdateBench(const std::string& algo, std::vec
   config.net_arch_critic = hidden;
   config.batch_size = batch;
   constexpr Eigen::Index kObs = 3, kAction = 1;
-  const ActionSpace space = ActionSpace::continuous({{-2.0, 2.0}});
-  agent_ = std::make_unique<ActorCriticAgent<float>>(config, static_cast<std::size_t>(kObs), space, seed);
+  agent_ = std::make_unique<ActorCriticAgent<float>>(config, static_cast<std::size_t>(kObs), task_by_name("pendulum"),
+                                                     seed);
   RandomStream data(stream_key(seed, 3));
   pool_.resize(kPoolBatches);
   for (auto& mb : pool_) {

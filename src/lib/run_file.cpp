@@ -25,6 +25,7 @@ void save_task(const h5::Group& group, const Task& task) {
     std::vector<double> bounds;  // [n x 2], row-major: low, high of each interval
     for (const auto& [low, high] : space.intervals()) bounds.insert(bounds.end(), {low, high});
     group.write<double>("intervals", bounds, space.intervals().size(), 2);
+    group.set_attr_string("action_map", action_map_name(task.action_map));
   }
 }
 
@@ -41,7 +42,10 @@ Task load_task(const h5::Group& group) {
                              " columns, expected 2 (low, high)");
   std::vector<TorqueInterval> intervals;
   for (std::size_t i = 0; i < bounds.rows; ++i) intervals.push_back({bounds.values[2 * i], bounds.values[2 * i + 1]});
-  return make_task(name, family, ActionSpace::continuous(std::move(intervals)));
+  // Files written before action maps were data always rescaled.
+  const ActionMapKind map =
+      group.has_attr("action_map") ? action_map_by_name(group.attr_string("action_map")) : ActionMapKind::Rescale;
+  return make_task(name, family, ActionSpace::continuous(std::move(intervals)), map);
 }
 
 }  // namespace
@@ -143,6 +147,15 @@ TrainCurves read_run_curves(const h5::Group& run) {
   return curves;
 }
 
+void write_method_attributes(const h5::Group& group, const std::string& method_label) {
+  const MethodSpec method = parse_method(method_label);
+  group.set_attr_string("base_method", method_name(method.method));
+  group.set_attr_string("potential", method.uses_shaping() ? potential_name(method.potential) : "");
+  group.set_attr_string("terminal_potential", method.uses_shaping() ? terminal_potential_name(method.terminal) : "");
+  group.set_attr_string("direct_optimizer",
+                        method.uses_source_weights() ? direct_optimizer_name(method.optimizer) : "");
+}
+
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
                     const ReplayBuffer* replay) {
@@ -161,6 +174,7 @@ void write_run_file(const std::string& path, const RunInfo& info, const Task& ta
   root.set_attr_string("task", info.task);
   root.set_attr_string("algo", info.algo);
   root.set_attr_string("method", info.method);
+  write_method_attributes(root, info.method);
   root.set_attr_int("seed", static_cast<std::int64_t>(info.seed));
   root.set_attr_string("config", info.config_toml);
   root.set_attr_string("source_model", info.source_model);
@@ -182,12 +196,12 @@ void write_run_file(const std::string& path, const RunInfo& info, const Task& ta
 namespace {
 
 RunInfo run_info_of(const std::string& path, const h5::Group& root) {
+  RunInfo info;
   try {
-    h5::check_format(root, kRunFormat, 1, kRunFormatVersion);
+    info.format_version = h5::check_format(root, kRunFormat, 1, kRunFormatVersion);
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": not a qshape run file: " + e.what());
   }
-  RunInfo info;
   info.task = root.attr_string("task");
   info.algo = root.attr_string("algo");
   info.method = root.attr_string("method");

@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
 #include "qshape/acrobot.hpp"
+#include "qshape/text.hpp"
 #include "qshape/pendulum.hpp"
 #include "task_toml.hpp"
 
@@ -23,13 +25,10 @@ std::vector<Task> builtin_tasks() {
       {"pendulum", EnvFamily::Pendulum, PendulumSpec::action_space(pendulum)},
       {"pendulum-restricted", EnvFamily::Pendulum, ActionSpace::continuous({{0, 2}})},
       {"pendulum-disjoint", EnvFamily::Pendulum, ActionSpace::continuous({{-2, -1}, {1, 2}})},
+      {"pendulum-restricted-rescale", EnvFamily::Pendulum, ActionSpace::continuous({{0, 2}}), ActionMapKind::Rescale},
+      {"pendulum-disjoint-rescale", EnvFamily::Pendulum, ActionSpace::continuous({{-2, -1}, {1, 2}}),
+       ActionMapKind::Rescale},
   };
-}
-
-std::string joined(const std::vector<std::string>& names) {
-  std::string s;
-  for (const auto& name : names) s += (s.empty() ? "" : ", ") + name;
-  return s;
 }
 
 std::string format_number(double x) {
@@ -45,6 +44,14 @@ bool is_builtin(const std::string& name) {
 
 }  // namespace
 
+std::string action_map_name(ActionMapKind kind) { return kind == ActionMapKind::Clip ? "clip" : "rescale"; }
+
+ActionMapKind action_map_by_name(const std::string& name) {
+  if (name == "clip") return ActionMapKind::Clip;
+  if (name == "rescale") return ActionMapKind::Rescale;
+  throw std::invalid_argument("unknown action map '" + name + "'; known action maps: clip, rescale");
+}
+
 std::size_t Task::obs_dim() const {
   return family == EnvFamily::Acrobot ? AcrobotSpec::kObsDim : PendulumSpec::kObsDim;
 }
@@ -52,6 +59,7 @@ std::size_t Task::obs_dim() const {
 bool Task::operator==(const Task& other) const {
   // Field by field: ActionSpace's defaulted == cannot see TorqueInterval's == (a hidden friend).
   const ActionSpace &a = action_space, &b = other.action_space;
+  if (!a.is_discrete() && action_map != other.action_map) return false;
   return name == other.name && family == other.family && a.kind() == b.kind() && a.torques() == b.torques() &&
          std::equal(a.intervals().begin(), a.intervals().end(), b.intervals().begin(), b.intervals().end(),
                     [](const TorqueInterval& x, const TorqueInterval& y) { return x.low == y.low && x.high == y.high; });
@@ -92,9 +100,9 @@ void check_task_name(const std::string& name) {
 
 }  // namespace
 
-Task make_task(const std::string& name, EnvFamily family, ActionSpace space) {
+Task make_task(const std::string& name, EnvFamily family, ActionSpace space, ActionMapKind action_map) {
   check_task_name(name);
-  Task task{name, family, std::move(space)};
+  Task task{name, family, std::move(space), action_map};
   if (family == EnvFamily::Acrobot && !task.action_space.is_discrete())
     throw std::invalid_argument("task '" + name + "': env acrobot needs a torque table (torques = [...]), got " +
                                 task.action_space.describe());
@@ -126,6 +134,43 @@ Task find_task(const std::string& name, const std::vector<Task>& user_tasks) {
   auto names = task_names();
   for (const auto& task : user_tasks) names.push_back(task.name);
   throw std::invalid_argument("unknown task '" + name + "'; known tasks: " + joined(names));
+}
+
+UnitActionMap::UnitActionMap(const Task& task)
+    : kind_(task.action_map), max_torque_(pendulum_torque_limit()) {
+  if (task.action_space.is_discrete())
+    throw std::invalid_argument("task '" + task.name + "' is discrete (" + task.action_space.describe() +
+                                "); a scaled action needs a continuous task");
+  intervals_ = task.action_space.intervals();
+  for (const auto& interval : intervals_) {
+    starts_.push_back(total_length_);
+    total_length_ += interval.high - interval.low;
+  }
+}
+
+double UnitActionMap::torque(double y) const {
+  y = std::clamp(y, -1.0, 1.0);
+  if (kind_ == ActionMapKind::Clip) return max_torque_ * y;
+  const double s = (y + 1.0) * 0.5 * total_length_;
+  std::size_t k = 0;
+  while (k + 1 < intervals_.size() && s > starts_[k] + (intervals_[k].high - intervals_[k].low)) ++k;
+  return std::clamp(intervals_[k].low + (s - starts_[k]), intervals_[k].low, intervals_[k].high);
+}
+
+double UnitActionMap::unit(double torque) const {
+  if (kind_ == ActionMapKind::Clip) return std::clamp(torque / max_torque_, -1.0, 1.0);
+  // Project onto the union (ties to the lower interval), then invert the piece.
+  std::size_t best = 0;
+  double best_distance = std::numeric_limits<double>::infinity();
+  for (std::size_t k = 0; k < intervals_.size(); ++k) {
+    const double distance = torque < intervals_[k].low    ? intervals_[k].low - torque
+                            : torque > intervals_[k].high ? torque - intervals_[k].high
+                                                          : 0.0;
+    if (distance < best_distance) best = k, best_distance = distance;
+  }
+  const double t = std::clamp(torque, intervals_[best].low, intervals_[best].high);
+  const double s = starts_[best] + (t - intervals_[best].low);
+  return std::clamp(2.0 * s / total_length_ - 1.0, -1.0, 1.0);
 }
 
 // ---- Task files ---------------------------------------------------------------
@@ -216,9 +261,9 @@ Task task_from_toml(const std::string& name, const toml::table& table, const std
                                 joined(task_names()) + ")");
   for (const auto& [key, node] : table) {
     const std::string k(key.str());
-    if (k != "env" && k != "torques" && k != "intervals")
+    if (k != "env" && k != "torques" && k != "intervals" && k != "action_map")
       throw std::invalid_argument(origin + ":" + std::to_string(key.source().begin.line) + ": task '" + name +
-                                  "': unknown key '" + k + "'; known keys: env, torques, intervals");
+                                  "': unknown key '" + k + "'; known keys: env, torques, intervals, action_map");
   }
   const toml::node* env = table.get("env");
   if (!env) fail_at(where, name, "needs env = \"acrobot\" or env = \"pendulum\"");
@@ -243,8 +288,19 @@ Task task_from_toml(const std::string& name, const toml::table& table, const std
   if (family == EnvFamily::Acrobot && intervals)
     fail_at(space_where, name, "env acrobot is discrete: give torques = [...], not intervals");
   ActionSpace space = torques ? torque_table(*torques, origin, name) : interval_union(*intervals, origin, name);
+  ActionMapKind action_map = ActionMapKind::Clip;
+  if (const toml::node* map = table.get("action_map")) {
+    const auto* map_name = map->as_string();
+    if (!map_name) fail_at(toml_where(origin, *map), name, "action_map must be a string (\"clip\" or \"rescale\"), got " + toml_type(*map));
+    if (torques) fail_at(toml_where(origin, *map), name, "action_map applies to continuous tasks (intervals) only");
+    try {
+      action_map = action_map_by_name(map_name->get());
+    } catch (const std::invalid_argument& e) {
+      fail_at(toml_where(origin, *map), name, e.what());
+    }
+  }
   try {
-    return make_task(name, family, std::move(space));
+    return make_task(name, family, std::move(space), action_map);
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(space_where + ": " + e.what());
   }

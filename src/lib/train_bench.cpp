@@ -40,16 +40,14 @@ RunInfo identity_of(const std::string& task, const std::string& algo) {
 Transfer random_shaping(const std::string& algo, const std::string& source_task, const Task& target,
                         std::vector<Eigen::Index> sizes) {
   RandomStream rng(stream_key(1, 0, 99));
-  SourceModel source{.path = "random " + algo + " source",
-                     .info = identity_of(source_task, algo),
-                     .task = task_by_name(source_task),
-                     .network_name = algo == "dqn" ? "q_network" : "critic_0",
-                     .embedding_net = Mlp<float>(sizes, rng),
-                     .actor = std::nullopt,
-                     .critics = {},
-                     .model_hash = {}};
-  if (algo != "dqn") source.actor = Mlp<float>({sizes.front() - 1, 8, 1}, rng);
-  source.model_hash = network_hash(source.embedding_net);
+  const Mlp<float> embedding_net(sizes, rng);
+  std::optional<Mlp<float>> actor;
+  if (algo != "dqn") actor.emplace(std::vector<Eigen::Index>{sizes.front() - 1, 8, 1}, rng);
+  std::vector<const Mlp<float>*> nets;
+  if (actor) nets.push_back(&*actor);
+  nets.push_back(&embedding_net);
+  SourceModel source =
+      SourceModel::from_networks("random " + algo + " source", identity_of(source_task, algo), task_by_name(source_task), nets);
   ZSet z;
   z.embeddings.resize(source.embedding_dim(), kZSize);
   for (Eigen::Index i = 0; i < z.embeddings.size(); ++i) z.embeddings.data()[i] = static_cast<float>(rng.next_unit());
@@ -57,7 +55,7 @@ Transfer random_shaping(const std::string& algo, const std::string& source_task,
   for (Eigen::Index i = 0; i < kZSize; ++i) z.values(i) = static_cast<float>(rng.next_uniform(-100, 0));
   z.model_hash = source.model_hash;
   Transfer transfer;
-  transfer.method = "shaping";
+  transfer.spec = parse_method("shaping");
   transfer.potential.emplace(std::move(source), z, target);
   return transfer;
 }

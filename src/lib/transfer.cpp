@@ -1,38 +1,18 @@
 #include "qshape/transfer.hpp"
 
-#include <algorithm>
 #include <stdexcept>
 
 #include "qshape/direct_transfer.hpp"
 
 namespace qshape {
 
-const std::vector<std::string>& method_names() {
-  static const std::vector<std::string> names{"scratch", "direct", "shaping", "direct+shaping"};
-  return names;
-}
-
-void check_method(const std::string& method) {
-  const auto& names = method_names();
-  if (std::find(names.begin(), names.end(), method) != names.end()) return;
-  std::string known;
-  for (const auto& name : names) known += (known.empty() ? "" : ", ") + name;
-  throw std::invalid_argument("unknown method '" + method + "'; known methods: " + known);
-}
-
-bool method_uses_source_weights(const std::string& method) {
-  return method == "direct" || method == "direct+shaping";
-}
-
-bool method_uses_shaping(const std::string& method) { return method == "shaping" || method == "direct+shaping"; }
-
 Transfer make_transfer(const std::string& method, const TargetLearner& learner, const Task& target,
                        const SourceModel* source, const ZSet* z, std::uint64_t seed) {
-  check_method(method);
   Transfer transfer;
-  transfer.method = method;
+  transfer.spec = parse_method(method);
+  const MethodSpec& spec = transfer.spec;
   transfer.shaping_scale = learner.shaping_scale;
-  if (method == "scratch") return transfer;
+  if (spec.method == Method::Scratch) return transfer;
   if (!source) throw std::invalid_argument("method '" + method + "' needs a source model (--source)");
   transfer.source_model = source->path;
   transfer.source_hash = source->model_hash;
@@ -44,11 +24,12 @@ Transfer make_transfer(const std::string& method, const TargetLearner& learner, 
                                 ", the source model " + source->path + " was trained on '" + source->task.name +
                                 "' (" + source->task.family_name() + ")");
 
-  if (method_uses_shaping(method)) {
-    if (!z) throw std::invalid_argument("method '" + method + "' needs a Z file (--z) sampled from the source");
-    transfer.potential.emplace(*source, *z, target);
+  if (spec.uses_shaping()) {
+    if (!z && spec.potential != PotentialKind::SourceValue)
+      throw std::invalid_argument("method '" + method + "' needs a Z file (--z) sampled from the source");
+    transfer.potential.emplace(*source, z, target, spec.potential, seed);
   }
-  if (method_uses_source_weights(method)) {
+  if (spec.uses_source_weights()) {
     if (learner.algo == "dqn") {
       check_direct_net_arch(source->embedding_net, learner.net_arch, "q_network");
       transfer.initial_q = direct_q_network(source->embedding_net, source->task, target, seed);
@@ -67,7 +48,7 @@ void add_shaping_term(Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dy
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& terminated,
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& phi,
                       const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& phi_next,
-                      double gamma, double scale) {
+                      double gamma, double scale, TerminalPotential terminal) {
   const Eigen::Index b = target.cols();
   for (const auto* m : {&terminated, &phi, &phi_next})
     if (m->rows() != 1 || m->cols() != b)
@@ -76,14 +57,17 @@ void add_shaping_term(Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dy
   if (target.rows() != 1) throw std::invalid_argument("add_shaping_term: the TD target must be one row");
   const auto g = static_cast<Scalar>(gamma);
   const auto s = static_cast<Scalar>(scale);
-  target.array() += s * (g * (Scalar(1) - terminated.array()) * phi_next.array() - phi.array());
+  if (terminal == TerminalPotential::Keep)
+    target.array() += s * (g * phi_next.array() - phi.array());
+  else
+    target.array() += s * (g * (Scalar(1) - terminated.array()) * phi_next.array() - phi.array());
 }
 
 template void add_shaping_term<float>(Eigen::Ref<Eigen::MatrixXf>, const Eigen::Ref<const Eigen::MatrixXf>&,
                                       const Eigen::Ref<const Eigen::MatrixXf>&,
-                                      const Eigen::Ref<const Eigen::MatrixXf>&, double, double);
+                                      const Eigen::Ref<const Eigen::MatrixXf>&, double, double, TerminalPotential);
 template void add_shaping_term<double>(Eigen::Ref<Eigen::MatrixXd>, const Eigen::Ref<const Eigen::MatrixXd>&,
                                        const Eigen::Ref<const Eigen::MatrixXd>&,
-                                       const Eigen::Ref<const Eigen::MatrixXd>&, double, double);
+                                       const Eigen::Ref<const Eigen::MatrixXd>&, double, double, TerminalPotential);
 
 }  // namespace qshape

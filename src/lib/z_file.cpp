@@ -17,8 +17,6 @@ namespace qshape {
 
 namespace {
 
-// Stream domain of the sampling policy's draws (epsilon choices, Gaussian noise).
-constexpr std::uint64_t kSampleZDomain = 31;
 
 // Parses all of `text` as a finite double; false otherwise.
 bool parse_double(const std::string& text, double& value) {
@@ -255,7 +253,7 @@ ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t se
       throw std::invalid_argument("sample_z: " + source.path + ": the actor " + std::to_string(actor.input_size()) +
                                   " -> " + std::to_string(actor.output_size()) + " does not fit task '" + task.name +
                                   "'");
-    const UnitActionMap map(task.action_space);
+    const UnitActionMap map(task);
     PendulumBatch<float> env(n, seed, PendulumParams{}, task.action_space);
     Eigen::MatrixXf y(1, static_cast<Eigen::Index>(n));
     roll_out<PendulumBatch<float>, float>(
@@ -272,21 +270,21 @@ ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t se
 
   // Every pair, episode-major, through one batched forward of the embedding network.
   const auto size = static_cast<Eigen::Index>(r.total_steps());
-  Eigen::MatrixXf obs(r.obs_dim, size), torques(1, size);
+  Eigen::MatrixXf obs(r.obs_dim, size), units(source.takes_action() ? 1 : 0, size);
   r.pair_episode.reserve(static_cast<std::size_t>(size));
   r.pair_step.reserve(static_cast<std::size_t>(size));
   Eigen::Index col = 0;
   for (const ZEpisode& e : r.episodes)
     for (std::int64_t t = 0; t < e.steps(); ++t, ++col) {
       obs.col(col) = Eigen::Map<const Eigen::VectorXf>(e.observations.data() + t * r.obs_dim, r.obs_dim);
-      torques(0, col) = e.torques[static_cast<std::size_t>(t)];
+      if (source.takes_action()) units(0, col) = source.unit_action(e.torques[static_cast<std::size_t>(t)]);
       r.pair_episode.push_back(e.id);
       r.pair_step.push_back(t);
     }
-  ZSet z{.embeddings = {}, .values = Eigen::VectorXf(size), .model_hash = source.model_hash,
-         .network_name = source.network_name, .source_task = task.name};
+  ZSet z{.embeddings = {}, .values = Eigen::VectorXf(size), .states = obs, .actions = units,
+         .model_hash = source.model_hash, .network_name = source.network_name, .source_task = task.name};
   Eigen::MatrixXf out;
-  source.embed(obs, torques, z.embeddings, out, scratch);
+  source.embed(obs, units, z.embeddings, out, scratch);
   col = 0;
   for (const ZEpisode& e : r.episodes)
     for (std::int64_t t = 0; t < e.steps(); ++t, ++col)
@@ -351,6 +349,12 @@ void write_z_file(const std::string& path, const ZSet& z, const ZRollout& r) {
   zg.write<float>("values", std::span<const float>(z.values.data(), static_cast<std::size_t>(size)));
   zg.write<std::int64_t>("episode", r.pair_episode);
   zg.write<std::int64_t>("step", r.pair_step);
+  // s_i and a_i, as the embedding network read them (row i = pair i).
+  if (z.states.cols() == size && z.states.rows() == r.obs_dim)
+    zg.write<float>("states", std::span<const float>(z.states.data(), static_cast<std::size_t>(z.states.size())),
+                    static_cast<std::size_t>(size), od);
+  if (!r.discrete && z.actions.cols() == size && z.actions.rows() == 1)
+    zg.write<float>("actions", std::span<const float>(z.actions.data(), static_cast<std::size_t>(size)));
   writer.commit();
 }
 
@@ -358,7 +362,7 @@ namespace {
 
 // The root of an opened Z file, checked for the format.
 ZSet read_z_set(const h5::Group& root) {
-  h5::check_format(root, kZFormat, kZFormatVersion, kZFormatVersion);
+  const std::int64_t version = h5::check_format(root, kZFormat, 1, kZFormatVersion);
   ZSet z;
   z.model_hash = root.attr_string("model_hash");
   z.network_name = attr_one_of(root, "network", {"q_network", "critic_0"});
@@ -371,6 +375,18 @@ ZSet read_z_set(const h5::Group& root) {
                                                    static_cast<Eigen::Index>(e.rows));
   z.values.resize(static_cast<Eigen::Index>(e.rows));
   root.read_into<float>("z/values", std::span<float>(z.values.data(), e.rows), {e.rows});
+  if (root.attr_string("algo") != "dqn" && version < 2)
+    throw std::runtime_error(root.describe() + ": a Z of format version 1 from an actor-critic source, whose "
+                             "embeddings read torques in N m; sample Z again from a source of this qshape");
+  if (root.exists("z/states")) {
+    const auto obs_dim = static_cast<std::size_t>(root.attr_int("obs_dim"));
+    z.states.resize(static_cast<Eigen::Index>(obs_dim), static_cast<Eigen::Index>(e.rows));
+    root.read_into<float>("z/states", std::span<float>(z.states.data(), obs_dim * e.rows), {e.rows, obs_dim});
+  }
+  if (root.exists("z/actions")) {
+    z.actions.resize(1, static_cast<Eigen::Index>(e.rows));
+    root.read_into<float>("z/actions", std::span<float>(z.actions.data(), e.rows), {e.rows});
+  }
   return z;
 }
 
