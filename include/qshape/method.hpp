@@ -1,9 +1,9 @@
 // The transfer methods of the study and their variants, as types. A method
 // is named on command lines, in grid files and in results by its label:
 // the base method, then its non-default options joined by ':' in the order
-// potential, terminal potential, optimiser, e.g. "shaping",
-// "shaping:shuffled", "shaping:keep", "direct+shaping:constant:keep",
-// "direct:carry". docs/design.md ("Methods and controls") defines each.
+// potential, terminal potential, e.g. "shaping", "shaping:shuffled",
+// "shaping:keep", "direct+shaping:constant:keep". docs/design.md ("Methods
+// and controls") defines each.
 #pragma once
 
 #include <string>
@@ -19,14 +19,10 @@ enum class PotentialKind { Z, Constant, Shuffled, RandomEmbedding, SourceValue }
 // Phi at a terminal next state: zeroed (potential-based shaping) or kept.
 enum class TerminalPotential { Zero, Keep };
 
-// The optimiser state a direct method starts from: fresh, or the source's.
-enum class DirectOptimizer { Fresh, Carry };
-
 struct MethodSpec {
   Method method = Method::Scratch;
   PotentialKind potential = PotentialKind::Z;            // shaping methods only
   TerminalPotential terminal = TerminalPotential::Zero;  // shaping methods only
-  DirectOptimizer optimizer = DirectOptimizer::Fresh;    // direct methods only
 
   bool uses_source_weights() const { return method == Method::Direct || method == Method::DirectShaping; }
   bool uses_shaping() const { return method == Method::Shaping || method == Method::DirectShaping; }
@@ -48,10 +44,8 @@ const std::vector<std::string>& potential_names();
 std::string method_name(Method method);
 std::string potential_name(PotentialKind kind);
 std::string terminal_potential_name(TerminalPotential terminal);  // "zero", "keep"
-std::string direct_optimizer_name(DirectOptimizer optimizer);      // "fresh", "carry"
 // Each throws std::invalid_argument naming the unknown name and the known ones.
 PotentialKind potential_by_name(const std::string& name);
 TerminalPotential terminal_potential_by_name(const std::string& name);
-DirectOptimizer direct_optimizer_by_name(const std::string& name);
 
 }  // namespace qshape

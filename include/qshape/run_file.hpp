@@ -52,7 +52,7 @@ void write_run_curves(const h5::Group& run, const TrainCurves& curves);
 TrainCurves read_run_curves(const h5::Group& run);
 
 // The attributes base_method, potential, terminal_potential and
-// direct_optimizer of a method label ("" where an option does not apply).
+// direct_optimizer ("fresh") of a method label ("" where one does not apply).
 void write_method_attributes(const h5::Group& group, const std::string& method_label);
 
 // Writes a run file atomically (a temporary name renamed on success).

@@ -10,7 +10,6 @@ namespace qshape {
 namespace {
 
 const std::vector<std::string> kTerminalNames{"zero", "keep"};
-const std::vector<std::string> kOptimizerNames{"fresh", "carry"};
 
 // Index of `name` in `names`, or throws naming `what` and the known names.
 std::size_t index_of(const std::string& name, const std::vector<std::string>& names, const std::string& what) {
@@ -34,7 +33,6 @@ const std::vector<std::string>& potential_names() {
 std::string method_name(Method method) { return method_names()[static_cast<std::size_t>(method)]; }
 std::string potential_name(PotentialKind kind) { return potential_names()[static_cast<std::size_t>(kind)]; }
 std::string terminal_potential_name(TerminalPotential t) { return kTerminalNames[static_cast<std::size_t>(t)]; }
-std::string direct_optimizer_name(DirectOptimizer o) { return kOptimizerNames[static_cast<std::size_t>(o)]; }
 
 PotentialKind potential_by_name(const std::string& name) {
   return static_cast<PotentialKind>(index_of(name, potential_names(), "potential"));
@@ -42,15 +40,11 @@ PotentialKind potential_by_name(const std::string& name) {
 TerminalPotential terminal_potential_by_name(const std::string& name) {
   return static_cast<TerminalPotential>(index_of(name, kTerminalNames, "terminal potential"));
 }
-DirectOptimizer direct_optimizer_by_name(const std::string& name) {
-  return static_cast<DirectOptimizer>(index_of(name, kOptimizerNames, "direct optimizer"));
-}
 
 std::string MethodSpec::label() const {
   std::string label = method_name(method);
   if (uses_shaping() && potential != PotentialKind::Z) label += ":" + potential_name(potential);
   if (uses_shaping() && terminal != TerminalPotential::Zero) label += ":" + terminal_potential_name(terminal);
-  if (uses_source_weights() && optimizer != DirectOptimizer::Fresh) label += ":" + direct_optimizer_name(optimizer);
   return label;
 }
 
@@ -72,7 +66,7 @@ MethodSpec parse_method(const std::string& label) {
                                 "; known methods: " + joined(names));
   MethodSpec spec;
   spec.method = static_cast<Method>(base - names.begin());
-  bool potential = false, terminal = false, optimizer = false;
+  bool potential = false, terminal = false;
   const auto& potentials = potential_names();
   for (std::size_t i = 1; i < parts.size(); ++i) {
     const std::string& part = parts[i];
@@ -88,13 +82,9 @@ MethodSpec parse_method(const std::string& label) {
       if (!spec.uses_shaping()) fail("'" + part + "' is a terminal potential; only shaping methods take one");
       once(terminal, "terminal potential");
       spec.terminal = terminal_potential_by_name(part);
-    } else if (std::find(kOptimizerNames.begin(), kOptimizerNames.end(), part) != kOptimizerNames.end()) {
-      if (!spec.uses_source_weights()) fail("'" + part + "' is a direct optimizer; only direct methods take one");
-      once(optimizer, "direct optimizer");
-      spec.optimizer = direct_optimizer_by_name(part);
     } else {
       fail("unknown option '" + part + "'; options: potentials " + joined(potentials) + "; terminal potential " +
-           joined(kTerminalNames) + "; direct optimizer " + joined(kOptimizerNames));
+           joined(kTerminalNames));
     }
   }
   return spec;

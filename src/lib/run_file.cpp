@@ -152,8 +152,8 @@ void write_method_attributes(const h5::Group& group, const std::string& method_l
   group.set_attr_string("base_method", method_name(method.method));
   group.set_attr_string("potential", method.uses_shaping() ? potential_name(method.potential) : "");
   group.set_attr_string("terminal_potential", method.uses_shaping() ? terminal_potential_name(method.terminal) : "");
-  group.set_attr_string("direct_optimizer",
-                        method.uses_source_weights() ? direct_optimizer_name(method.optimizer) : "");
+  // Direct methods start a fresh optimiser (Stable-Baselines3's load would restore the source's).
+  group.set_attr_string("direct_optimizer", method.uses_source_weights() ? "fresh" : "");
 }
 
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
