@@ -212,13 +212,16 @@ class File {
   FileHandle handle_;
 };
 
-// Writes a new HDF5 file atomically: everything goes to `<path>.tmp.<pid>`;
-// commit() flushes, closes, fsyncs and renames it to `<path>` (replacing any
-// existing file). Destroyed without commit(), it removes the temporary, so
-// the final path only ever holds a complete file.
+// Writes a new HDF5 file atomically: the file is built in memory, and
+// commit() writes it to `<path>.tmp.<pid>`, fsyncs it and renames it to
+// `<path>` (replacing any existing file). A failed write (a full disk, a
+// file-size limit: ignore SIGXFSZ to get EFBIG) throws one message naming the
+// file and the cause and removes the temporary. Destroyed without commit(),
+// it removes the temporary, so the final path only ever holds a complete file.
 class AtomicFileWriter {
  public:
-  // Creates (truncating) the temporary next to `path`; the directory must exist.
+  // Creates (truncating) the temporary next to `path`; the directory must
+  // exist. Nothing is left behind if that fails.
   explicit AtomicFileWriter(std::filesystem::path path);
   AtomicFileWriter(AtomicFileWriter&& other) noexcept;
   AtomicFileWriter& operator=(AtomicFileWriter&&) = delete;
@@ -230,7 +233,8 @@ class AtomicFileWriter {
   // The root group of the file being written; throws after commit().
   Group root() const;
   // Publishes the file at the final path. Every group, dataset and attribute
-  // opened in it is closed too (their handles become invalid).
+  // opened in it is closed too (their handles become invalid). On failure
+  // the temporary is removed and the writer cannot be committed again.
   void commit();
 
   const std::filesystem::path& path() const { return path_; }
@@ -239,8 +243,10 @@ class AtomicFileWriter {
 
  private:
   std::filesystem::path path_;
+  void discard() noexcept;  // closes the file, removes the temporary
   std::filesystem::path temp_path_;
   FileHandle handle_;
+  int fd_ = -1;  // the temporary, open for writing
   bool committed_ = false;
 };
 

@@ -498,6 +498,23 @@ Group File::root() const {
 
 // ---- AtomicFileWriter ---------------------------------------------------------
 
+namespace {
+
+// Writes all of `bytes` to `fd`; returns 0 or the errno of the failure.
+int write_all(int fd, const std::vector<char>& bytes) {
+  std::size_t written = 0;
+  while (written < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return errno;
+    if (n == 0) return EIO;
+    written += static_cast<std::size_t>(n);
+  }
+  return 0;
+}
+
+}  // namespace
+
 AtomicFileWriter::AtomicFileWriter(fs::path path) : path_(std::move(path)) {
   silence_hdf5_errors();
   temp_path_ = path_;
@@ -506,26 +523,43 @@ AtomicFileWriter::AtomicFileWriter(fs::path path) : path_(std::move(path)) {
   std::error_code error;
   if (!fs::is_directory(directory, error))
     fail_file("cannot write HDF5 file", path_, "directory '" + directory.string() + "' does not exist");
-  // Strong close degree: closing the file closes every object opened in it,
-  // so commit() really has the complete file on disk before the rename.
+  fd_ = ::open(temp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd_ < 0) {
+    const int saved = errno;
+    fail_file("cannot create", temp_path_, std::string(std::strerror(saved)) + " (writing '" + path_.string() + "')");
+  }
+  // The file is built in memory (the core driver, no backing store) and
+  // written out by commit() alone: a full disk or a file-size limit is then
+  // one error of ours, never a failed write inside HDF5, which would leave
+  // the library holding objects it cannot close. Strong close degree:
+  // closing the file closes every object opened in it.
   const PropertyListHandle fapl(H5Pcreate(H5P_FILE_ACCESS));
   H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG);
+  H5Pset_fapl_core(fapl.get(), std::size_t{1} << 20, 0);
   const PropertyListHandle fcpl = untimed(H5P_FILE_CREATE);
   handle_ = FileHandle(H5Fcreate(temp_path_.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()));
-  if (!handle_) fail_file("cannot create HDF5 file", temp_path_, "for '" + path_.string() + "'");
+  if (!handle_) {
+    discard();
+    fail_file("cannot create HDF5 file", temp_path_, "for '" + path_.string() + "'");
+  }
 }
 
 AtomicFileWriter::AtomicFileWriter(AtomicFileWriter&& other) noexcept
     : path_(std::move(other.path_)),
       temp_path_(std::exchange(other.temp_path_, {})),
       handle_(std::move(other.handle_)),
+      fd_(std::exchange(other.fd_, -1)),
       committed_(other.committed_) {}
 
 AtomicFileWriter::~AtomicFileWriter() {
-  if (committed_ || temp_path_.empty()) return;
+  if (!committed_) discard();
+}
+
+void AtomicFileWriter::discard() noexcept {
   handle_.reset();
-  std::error_code ignored;
-  fs::remove(temp_path_, ignored);
+  if (fd_ >= 0) ::close(fd_);
+  fd_ = -1;
+  if (!temp_path_.empty()) ::unlink(temp_path_.c_str());
 }
 
 Group AtomicFileWriter::root() const {
@@ -537,15 +571,25 @@ Group AtomicFileWriter::root() const {
 
 void AtomicFileWriter::commit() {
   if (!handle_) throw std::logic_error("HDF5 file '" + path_.string() + "' is already committed");
-  // Closing flushes every buffer and the metadata cache to the temporary.
-  if (H5Fclose(handle_.release()) < 0) fail_file("cannot close HDF5 file", temp_path_, "");
-  if (const int error = fsync_path(temp_path_, O_RDONLY))
-    throw std::runtime_error("cannot fsync '" + temp_path_.string() + "': " + std::strerror(error));
-  std::error_code error;
-  fs::rename(temp_path_, path_, error);
-  if (error)
-    throw std::runtime_error("cannot rename '" + temp_path_.string() + "' to '" + path_.string() +
-                             "': " + error.message());
+  // The image of the complete file: only a flush puts the cached metadata in it.
+  if (H5Fflush(handle_.get(), H5F_SCOPE_GLOBAL) < 0) fail_file("cannot finish HDF5 file", path_, "");
+  const ssize_t size = H5Fget_file_image(handle_.get(), nullptr, 0);
+  if (size < 0) fail_file("cannot finish HDF5 file", path_, "");
+  std::vector<char> image(static_cast<std::size_t>(size));
+  if (H5Fget_file_image(handle_.get(), image.data(), image.size()) != size)
+    fail_file("cannot finish HDF5 file", path_, "");
+  handle_.reset();
+  const auto failed = [&](const char* what, int error) {
+    discard();
+    throw std::runtime_error("cannot write '" + path_.string() + "': " + what + " '" + temp_path_.string() +
+                             "' failed: " + std::strerror(error) + " (" + std::to_string(image.size()) +
+                             " bytes; any previous file is unchanged)");
+  };
+  if (const int error = write_all(fd_, image)) failed("writing", error);
+  if (::fsync(fd_) != 0) failed("fsync of", errno);
+  const int fd = std::exchange(fd_, -1);
+  if (::close(fd) != 0) failed("closing", errno);
+  if (::rename(temp_path_.c_str(), path_.c_str()) != 0) failed("renaming", errno);
   committed_ = true;
   // Make the rename itself durable; best effort, as some filesystems cannot fsync a directory.
   const fs::path directory = path_.parent_path().empty() ? fs::path(".") : path_.parent_path();
