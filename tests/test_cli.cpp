@@ -448,8 +448,8 @@ TEST_F(CliTest, FailedTrainingKeepsAnExistingRunFile) {
   ASSERT_EQ(qshape("train " + kTrainSmall + " --out run.h5").exit_code, 0);
   std::ifstream in(file("run.h5"), std::ios::binary);
   const std::string before((std::istreambuf_iterator<char>(in)), {});
-  EXPECT_NE(qshape("train --steps 200 --quiet --task pendulum --out run.h5").exit_code, 0);
-  EXPECT_NE(qshape("train --steps 200 --quiet --set gamma=2 --out run.h5").exit_code, 0);
+  EXPECT_NE(qshape("train --steps 200 --quiet --task pendulum --force --out run.h5").exit_code, 0);
+  EXPECT_NE(qshape("train --steps 200 --quiet --set gamma=2 --force --out run.h5").exit_code, 0);
   std::ifstream again(file("run.h5"), std::ios::binary);
   EXPECT_EQ(std::string((std::istreambuf_iterator<char>(again)), {}), before);
   EXPECT_EQ(temporaries(), std::vector<std::string>{});

@@ -18,8 +18,14 @@ struct ExitCode {
 };
 
 // Fails before any work, not after it, if `out` (the value of `option`)
-// cannot be written: its directory must exist and it must not be a directory.
+// cannot be written: its directory must exist and take new files, and it
+// must not be a directory.
 void check_output_path(const std::string& option, const std::string& out);
+// check_output_path, and `out` must be none of `inputs` (same device and
+// inode) and must not exist unless `force`; then removes the temporaries of
+// earlier writers of `out` that run no more.
+void check_output(const std::string& option, const std::string& out, const std::vector<std::string>& inputs,
+                  bool force);
 // The user-defined tasks of every task file (task.hpp, read_task_file).
 std::vector<Task> read_user_tasks(const std::vector<std::string>& files);
 

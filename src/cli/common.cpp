@@ -3,17 +3,18 @@
 #include <stdexcept>
 
 #include "commands.hpp"
+#include "qshape/output_guard.hpp"
 
 namespace qshape::cli {
 
-void check_output_path(const std::string& option, const std::string& out) {
-  namespace fs = std::filesystem;
-  const fs::path path(out);
-  const fs::path directory = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  std::error_code error;
-  if (!fs::is_directory(directory, error))
-    throw std::invalid_argument(option + " '" + out + "': directory '" + directory.string() + "' does not exist");
-  if (fs::is_directory(path, error)) throw std::invalid_argument(option + " '" + out + "' is a directory");
+void check_output_path(const std::string& option, const std::string& out) { check_writable_output(option, out); }
+
+void check_output(const std::string& option, const std::string& out, const std::vector<std::string>& inputs,
+                  bool force) {
+  check_writable_output(option, out);
+  check_not_an_input(option, out, std::vector<std::filesystem::path>(inputs.begin(), inputs.end()));
+  check_not_existing(option, out, force);
+  remove_stale_temporaries(out);
 }
 
 std::vector<Task> read_user_tasks(const std::vector<std::string>& files) {

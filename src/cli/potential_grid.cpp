@@ -41,6 +41,7 @@ struct PotentialOptions {
   std::string out;
   std::int64_t grid = 101;
   std::int64_t actions = 9;
+  bool force = false;
 };
 
 // One axis of the 2-D state grid.
@@ -72,7 +73,9 @@ std::vector<double> grid_torques(const Task& target, std::size_t m) {
 void run_potential(const PotentialOptions& o) {
   if (o.grid < 2) throw std::invalid_argument("--grid must be at least 2, got " + std::to_string(o.grid));
   if (o.actions < 1) throw std::invalid_argument("--actions must be at least 1, got " + std::to_string(o.actions));
-  check_output_path("--out", o.out);
+  std::vector<std::string> inputs{o.model, o.z};
+  inputs.insert(inputs.end(), o.task_files.begin(), o.task_files.end());
+  check_output("--out", o.out, inputs, o.force);
   const Task target = find_task(o.task, read_user_tasks(o.task_files));
   SourceModel source = SourceModel::load(o.model);
   const ZSet z = load_z_file(o.z);
@@ -202,6 +205,7 @@ void add_potential_command(CLI::App& app) {
   cmd->add_option("--grid", o->grid, "grid points per state axis (N x N states)")->capture_default_str();
   cmd->add_option("--actions", o->actions, "torques spanning the target action space (actor-critic sources)")
       ->capture_default_str();
+  cmd->add_flag("--force", o->force, "replace an existing --out file");
   cmd->callback([o] { run_potential(*o); });
 }
 

@@ -23,11 +23,12 @@ struct SampleZOptions {
   std::string out;
   std::uint64_t seed = 0;
   std::string policy = "greedy";
+  bool force = false;
 };
 
 void run_sample_z(const SampleZOptions& o) {
   if (o.episodes <= 0) throw std::invalid_argument("--episodes must be positive, got " + std::to_string(o.episodes));
-  check_output_path("--out", o.out);
+  check_output("--out", o.out, {o.model}, o.force);
   const SourceModel source = SourceModel::load(o.model);
   ZRollout rollout;
   const ZSet z = sample_z(source, o.episodes, o.seed, o.policy, &rollout);
@@ -52,6 +53,7 @@ void add_sample_z_command(CLI::App& app) {
   cmd->add_option("--policy", o->policy,
                   "greedy, epsilon:<eps> (dqn sources) or gaussian:<std in the actor's scaled space> (td3/ddpg)")
       ->capture_default_str();
+  cmd->add_flag("--force", o->force, "replace an existing --out file");
   cmd->callback([o] { run_sample_z(*o); });
 }
 

@@ -36,6 +36,7 @@ struct TrainOptions {
   std::vector<std::string> overrides;
   bool save_replay = false;
   bool quiet = false;
+  bool force = false;
 };
 
 void print_progress(const Progress& p) {
@@ -120,7 +121,9 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
 
 void run_train(const TrainOptions& o) {
   const Task task = find_task(o.task, read_user_tasks(o.task_files));
-  check_output_path("--out", o.out);
+  std::vector<std::string> inputs{o.source, o.z, o.config_file};
+  inputs.insert(inputs.end(), o.task_files.begin(), o.task_files.end());
+  check_output("--out", o.out, inputs, o.force);
   if (o.algo == "dqn")
     train_dqn_run(o, task);
   else if (o.algo == "td3" || o.algo == "ddpg")
@@ -161,6 +164,7 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
   cmd->add_flag("--save-replay", o->save_replay, "store the replay buffer in the run file");
   cmd->add_flag("--quiet", o->quiet, "no progress lines");
+  cmd->add_flag("--force", o->force, "replace an existing --out file");
   cmd->callback([o] { run_train(*o); });
 }
 
