@@ -36,6 +36,7 @@ struct RunOutcome {
   enum class Status { Pending, Complete, Failed, Skipped };
   Status status = Status::Pending;
   std::string message;   // why it failed or was skipped
+  std::string checkpoint_error;  // why its checkpoint could not be saved ("" if saved or none)
   bool resumed = false;  // loaded from a checkpoint (experiment_checkpoint.hpp), not run now
   TrainCurves curves;    // raw returns
   double wall_time = 0;  // seconds, the whole run (Z sampling included for sources)
@@ -46,6 +47,13 @@ struct RunOutcome {
   std::optional<ZSet> z;
   std::optional<ZRollout> z_rollout;
 };
+
+// Peak bytes one run of `grid` holds: its replay buffer and, for a source or
+// a shaping target, Z (an upper bound: 500 steps per episode).
+std::uint64_t estimate_run_bytes(const GridConfig& grid, const RunSpec& run);
+// Throws std::runtime_error if the `jobs` largest runs at once would need more
+// than `available` bytes (or the address-space limit, ulimit -v), naming both.
+void check_grid_memory(const GridConfig& grid, int jobs, std::optional<std::uint64_t> available);
 
 // "pending", "complete", "failed" or "skipped".
 std::string status_name(RunOutcome::Status status);
@@ -83,7 +91,11 @@ struct RunShare {
 //
 // With a `checkpoint_dir` (created if missing), every run that completes is
 // saved there at once, and runs already saved there are loaded instead of
-// run (experiment_checkpoint.hpp), reported through `progress` first.
+// run (experiment_checkpoint.hpp), reported through `progress` first. A
+// damaged checkpoint is run again, with a warning on stderr. A save that
+// fails is reported on stderr at once (whatever `progress` is) and in the
+// run's checkpoint_error; the grid goes on, the run stays in memory for the
+// results file, and only a resume would have to run it again.
 //
 // With a `share`, only the runs it owns are run (or loaded); the others stay
 // Pending, and progress counts only the owned ones.

@@ -19,6 +19,7 @@
 #include <cstddef>
 #include <filesystem>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "qshape/experiment.hpp"
@@ -38,13 +39,24 @@ void save_run_checkpoint(const std::filesystem::path& dir, const GridConfig& gri
 
 // Reads every run file of `dir` (none if the directory does not exist): one
 // entry per grid run, filled for the runs found, marked resumed. Throws
-// std::runtime_error naming the file for a file of another grid, a run index
-// or id that does not fit the grid, or a malformed file. Leftover temporaries
-// of an interrupted write are ignored.
-std::vector<std::optional<RunOutcome>> load_run_checkpoints(const std::filesystem::path& dir, const GridConfig& grid);
+// std::runtime_error naming the file for a file of another grid, or a run
+// index or id that does not fit the grid. A damaged checkpoint (unreadable,
+// truncated, a source without its Z file) is left out, to be run again, with
+// a line in `warnings` naming it. Leftover temporaries of an interrupted
+// write are ignored (remove_stale_temporaries_in cleans them).
+std::vector<std::optional<RunOutcome>> load_run_checkpoints(const std::filesystem::path& dir, const GridConfig& grid,
+                                                            std::vector<std::string>* warnings = nullptr);
 
 // Removes the checkpoint files of `dir` (run_<index>.h5, run_<index>.z.h5 and
 // their temporaries), then the directory itself if nothing else is in it.
+// Each run file goes before its Z file, so that a removal stopped part-way
+// leaves only whole runs and Z files that no run file claims.
 void remove_run_checkpoints(const std::filesystem::path& dir);
+// The files remove_run_checkpoints removes, in the order it removes them.
+std::vector<std::filesystem::path> checkpoint_removal_order(const std::filesystem::path& dir);
+
+// True if `results` is a readable results file of exactly `grid` (same grid
+// text) in which every run is complete: the grid has nothing left to do.
+bool results_are_finished(const std::filesystem::path& results, const GridConfig& grid);
 
 }  // namespace qshape

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -13,7 +14,9 @@
 #include "mpi_world.hpp"
 #include "qshape/experiment.hpp"
 #include "qshape/experiment_checkpoint.hpp"
+#include "qshape/hdf5_io.hpp"
 #include "qshape/nn_bench.hpp"
+#include "qshape/output_guard.hpp"
 
 namespace qshape::cli {
 
@@ -25,6 +28,7 @@ struct ExperimentOptions {
   std::string checkpoints;  // default: <out>.runs
   int jobs = 1;
   bool quiet = false;
+  bool force = false;
 };
 
 // `rank` prefixes the line when the grid is spread over MPI ranks (>= 0).
@@ -70,6 +74,32 @@ std::vector<GemmSample> gemm_samples_over_ranks(const MpiWorld& world, const std
   return samples;
 }
 
+// True if `out` already holds the finished results of `grid`: said so, and
+// the leftover checkpoints removed. Throws if `out` exists with anything else
+// and --force was not given; results of this grid with runs still to do
+// are replaced by the resumed grid's.
+bool already_finished(const ExperimentOptions& o, const GridConfig& grid, const std::filesystem::path& checkpoints) {
+  std::error_code error;
+  if (o.force || !std::filesystem::exists(o.out, error)) return false;
+  bool finished = false, same_grid = false;
+  try {
+    finished = results_are_finished(o.out, grid);
+    same_grid = finished || h5::File::open(o.out).root().attr_string("grid_config") == grid.text;
+  } catch (const std::exception&) {
+    same_grid = false;  // not a results file of ours: refused below
+  }
+  if (finished) {
+    std::printf("%s: already holds the finished results of grid '%s' (%zu runs); nothing to do (--force runs the "
+                "grid again)\n", o.out.c_str(), grid.name.c_str(), grid.runs.size());
+    remove_run_checkpoints(checkpoints);  // left by a grid stopped while removing them
+    return true;
+  }
+  if (!same_grid)
+    throw std::invalid_argument("--out '" + o.out + "' exists and holds no results of this grid; pass --force to "
+                                "replace it");
+  return false;
+}
+
 // One process, or one MPI rank of a launch: rank r runs the runs of the
 // sources r, r + N, ... (RunShare) and saves them in the checkpoint
 // directory, which must be one the ranks share (a shared filesystem across
@@ -77,9 +107,25 @@ std::vector<GemmSample> gemm_samples_over_ranks(const MpiWorld& world, const std
 void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   const bool root = world.rank() == 0, distributed = world.size() > 1;
   const GridConfig grid = load_grid_config(o.grid);
-  if (root) check_output_path("--out", o.out);  // before hours of work, not after
   const std::filesystem::path checkpoints =
       o.checkpoints.empty() ? default_checkpoint_dir(o.out) : std::filesystem::path(o.checkpoints);
+  // Before hours of work, not after: the output can be written, is no
+  // input, and no other process writes it or the checkpoints.
+  std::optional<OutputLock> out_lock, checkpoint_lock;
+  int finished = 0;
+  if (root) {
+    check_writable_output("--out", o.out);
+    check_not_an_input("--out", o.out, {o.grid});
+    check_not_an_input("--checkpoints", checkpoints, {o.grid, o.out});
+    out_lock.emplace(o.out);
+    checkpoint_lock.emplace(checkpoints);
+    finished = already_finished(o, grid, checkpoints);
+    if (!distributed) {  // (over MPI, a temporary's pid may be another machine's)
+      remove_stale_temporaries(o.out);
+      remove_stale_temporaries_in(checkpoints);
+    }
+  }
+  if (world.sum(finished) > 0) return;
   if (root)
     std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs x %d ranks; "
                  "checkpoints in %s\n", grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(),
@@ -142,6 +188,14 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
     // results.h5 now holds everything the checkpoints held; they are kept
     // only while some run is still to be done (running the grid again redoes those).
     if (bad == 0) remove_run_checkpoints(checkpoints);
+    std::size_t unsaved = 0;
+    for (const auto& outcome : outcomes) unsaved += !outcome.checkpoint_error.empty();
+    if (unsaved > 0)
+      std::fprintf(stderr, "qshape: warning: %zu of %zu checkpoints could not be saved (first: %s); the results file "
+                   "has every run, but a resumed grid would run those again\n", unsaved, outcomes.size(),
+                   std::find_if(outcomes.begin(), outcomes.end(), [](const RunOutcome& x) {
+                     return !x.checkpoint_error.empty();
+                   })->checkpoint_error.c_str());
     for (std::size_t i = 0; i < outcomes.size(); ++i)
       if (outcomes[i].status != RunOutcome::Status::Complete)
         std::fprintf(stderr, "  %s %s: %s\n", grid.runs[i].id.c_str(), status_name(outcomes[i].status).c_str(),
@@ -179,7 +233,8 @@ void add_experiment_command(CLI::App& app) {
   cmd->add_option("--checkpoints", o->checkpoints,
                   "directory where each finished run is saved at once; a stopped grid run again with it resumes "
                   "(default: <out>.runs, removed once every run is complete)");
-  cmd->add_flag("--quiet", o->quiet, "no progress lines");
+  cmd->add_flag("--quiet", o->quiet, "no progress lines (warnings and errors are still printed)");
+  cmd->add_flag("--force", o->force, "replace an existing --out file, even the finished results of this grid");
   cmd->callback([o] { run(*o); });
 }
 

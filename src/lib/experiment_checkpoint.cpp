@@ -1,5 +1,6 @@
 #include "qshape/experiment_checkpoint.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <mutex>
 #include <stdexcept>
@@ -8,6 +9,7 @@
 #include <vector>
 
 #include "qshape/hdf5_io.hpp"
+#include "qshape/results_file.hpp"
 #include "qshape/run_file.hpp"
 
 namespace qshape {
@@ -39,18 +41,23 @@ std::optional<std::size_t> run_index_of(std::string_view name) {
   return parsed->first;
 }
 
+// A checkpoint that is whole but not of this grid: refused, never run again over.
+struct NotOfThisGrid : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
 RunOutcome read_checkpoint(const fs::path& path, const GridConfig& grid, std::size_t index) {
   const auto file = h5::File::open(path);
   const auto root = file.root();
   h5::check_format(root, kCheckpointFormat, 1, kCheckpointFormatVersion);
   const std::string where = path.string() + ": ";
   if (root.attr_string("grid_hash") != text_hash(grid.text))
-    throw std::runtime_error(where + "a run of another grid (or of an earlier version of this grid file: grid_hash " +
+    throw NotOfThisGrid(where + "a run of another grid (or of an earlier version of this grid file: grid_hash " +
                              root.attr_string("grid_hash") + ", this grid's is " + text_hash(grid.text) +
                              "); remove the checkpoint directory or write the results elsewhere");
   const RunSpec& run = grid.runs[index];  // (index checked by the caller)
   if (root.attr_string("run_id") != run.id)
-    throw std::runtime_error(where + "holds run '" + root.attr_string("run_id") + "', but run " + std::to_string(index) +
+    throw NotOfThisGrid(where + "holds run '" + root.attr_string("run_id") + "', but run " + std::to_string(index) +
                              " of the grid is '" + run.id + "'");
   RunOutcome out;
   out.status = RunOutcome::Status::Complete;
@@ -110,36 +117,74 @@ void save_run_checkpoint(const fs::path& dir, const GridConfig& grid, std::size_
   writer.commit();
 }
 
-std::vector<std::optional<RunOutcome>> load_run_checkpoints(const fs::path& dir, const GridConfig& grid) {
+std::vector<std::optional<RunOutcome>> load_run_checkpoints(const fs::path& dir, const GridConfig& grid,
+                                                            std::vector<std::string>* warnings) {
   std::vector<std::optional<RunOutcome>> loaded(grid.runs.size());
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return loaded;
+  std::vector<fs::path> files;  // in index order, for a stable order of warnings
   for (const auto& entry : fs::directory_iterator(dir)) {
-    const auto index = run_index_of(entry.path().filename().string());
+    const std::string name = entry.path().filename().string();
+    const auto index = run_index_of(name);
     if (!index || !entry.is_regular_file()) continue;
     if (*index >= grid.runs.size())
       throw std::runtime_error(entry.path().string() + ": run index " + std::to_string(*index) +
                                " but the grid has " + std::to_string(grid.runs.size()) +
                                " runs; remove the checkpoint directory or write the results elsewhere");
-    loaded[*index] = read_checkpoint(entry.path(), grid, *index);
+    files.push_back(entry.path());
+  }
+  std::sort(files.begin(), files.end());
+  for (const auto& path : files) {
+    const std::size_t index = *run_index_of(path.filename().string());
+    try {
+      loaded[index] = read_checkpoint(path, grid, index);
+    } catch (const NotOfThisGrid&) {
+      throw;
+    } catch (const std::exception& e) {
+      if (warnings) warnings->push_back("damaged checkpoint of run " + grid.runs[index].id + ", run again: " + e.what());
+    }
   }
   return loaded;
 }
 
-void remove_run_checkpoints(const fs::path& dir) {
+std::vector<fs::path> checkpoint_removal_order(const fs::path& dir) {
   std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return;
-  std::vector<fs::path> ours;  // collected first: no removal while the directory is being read
+  if (!fs::is_directory(dir, ec)) return {};
+  // Run by run: the run file, then its Z file, then temporaries.
+  std::vector<std::pair<std::pair<std::size_t, int>, fs::path>> ours;
   for (const auto& entry : fs::directory_iterator(dir)) {
     const std::string name = entry.path().filename().string();
     const auto parsed = parse_name(name);  // (views into name)
     if (!parsed || !entry.is_regular_file()) continue;
     const std::string_view rest = parsed->second;
-    if (rest == ".h5" || rest == ".z.h5" || rest.starts_with(".h5.tmp.") || rest.starts_with(".z.h5.tmp."))
-      ours.push_back(entry.path());
+    const bool temporary = rest.starts_with(".h5.tmp.") || rest.starts_with(".z.h5.tmp.");
+    const int order = rest == ".h5" ? 0 : rest == ".z.h5" ? 1 : temporary ? 2 : -1;
+    if (order >= 0) ours.push_back({{parsed->first, order}, entry.path()});
   }
-  for (const auto& path : ours) fs::remove(path);
+  std::sort(ours.begin(), ours.end());
+  std::vector<fs::path> paths;
+  for (auto& [key, path] : ours) paths.push_back(std::move(path));
+  return paths;
+}
+
+void remove_run_checkpoints(const fs::path& dir) {
+  for (const auto& path : checkpoint_removal_order(dir)) fs::remove(path);  // (collected before any removal)
+  std::error_code ec;
   fs::remove(dir, ec);  // fails, leaving it, if anything else is in it
+}
+
+bool results_are_finished(const fs::path& results, const GridConfig& grid) {
+  const auto file = h5::File::open(results);
+  const auto root = file.root();
+  h5::check_format(root, kResultsFormat, 1, kResultsFormatVersion);
+  if (root.attr_string("grid_config") != grid.text) return false;
+  const auto runs = root.open_group("runs");
+  if (runs.children().size() != grid.runs.size()) return false;
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    const auto run = runs.open_group(std::to_string(i));
+    if (run.attr_string("status") != "complete" || run.attr_string("run_id") != grid.runs[i].id) return false;
+  }
+  return true;
 }
 
 }  // namespace qshape
