@@ -4,6 +4,7 @@
 // value and where it came from (file:line, or "command line").
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -63,6 +64,7 @@ class SettingsSchema {
                            x = static_cast<double>(*i);
                          else
                            fail(key, v, "must be a number");
+                         if (!std::isfinite(x)) fail(key, v, "must be a finite number");
                          if (!(x >= min && x <= max)) fail(key, v, "must be in [" + show(min) + ", " + show(max) + "]");
                          c.*member = x;
                        },

@@ -82,10 +82,14 @@ struct ZRollout {
 // embedding network over all pairs after the rollout. The policy's random
 // draws come from one counter-based stream per environment (rng.hpp), so the
 // result is a pure function of (source, episodes, seed, policy). Fills
-// `rollout` if given. Throws std::invalid_argument for episodes <= 0 or a
-// policy that does not fit the source.
+// `rollout` if given. Throws std::invalid_argument for episodes outside
+// [1, kMaxZEpisodes] or a policy that does not fit the source.
 ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t seed, const std::string& policy,
               ZRollout* rollout = nullptr);
+
+// The most source episodes of one Z: at 500 steps and 256 features each,
+// 10000 episodes are already 5 GB of embeddings.
+inline constexpr std::int64_t kMaxZEpisodes = 10000;
 
 // Writes a Z file atomically (a temporary renamed on success). Throws if the
 // rollout does not describe `z` (|Z| and the pair indices), or on I/O errors.

@@ -90,6 +90,8 @@ class Parser {
   std::string string_of(const toml::node& node, const std::string& what) const {
     const auto* s = node.as_string();
     if (!s) fail(node, what + " must be a string, got " + type_name(node));
+    for (const unsigned char c : s->get())
+      if (c < 0x20 || c == 0x7f) fail(node, what + " must not hold control characters (a NUL, a newline, ...)");
     return s->get();
   }
 
@@ -221,6 +223,9 @@ class Parser {
         grid.z.episodes = integer_of(*e, "z.episodes");
         if (grid.z.episodes <= 0)
           fail(*e, "z.episodes = " + std::to_string(grid.z.episodes) + " must be >= 1 (Z needs source episodes)");
+        if (grid.z.episodes > kMaxZEpisodes)
+          fail(*e, "z.episodes = " + std::to_string(grid.z.episodes) + " is more than " +
+                       std::to_string(kMaxZEpisodes) + ", the most one Z holds");
       }
       if (const toml::node* p = table.get("policy")) {
         grid.z.policy = string_of(*p, "z.policy");

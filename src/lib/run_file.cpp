@@ -68,8 +68,18 @@ Mlp<float> load_mlp(const h5::Group& group) {
   const auto sizes64 = group.attr_ints("layer_sizes");
   if (sizes64.size() < 2) throw std::runtime_error(group.describe() + ": layer_sizes needs at least two entries");
   std::vector<Eigen::Index> sizes(sizes64.begin(), sizes64.end());
+  // Bounded before anything is allocated: a small file must not claim gigabytes.
+  constexpr Eigen::Index kMaxWidth = 1 << 16, kMaxWeights = Eigen::Index{1} << 26;
+  if (sizes.size() > 64) throw std::runtime_error(group.describe() + ": layer_sizes has more than 64 entries");
   for (auto s : sizes)
-    if (s < 1) throw std::runtime_error(group.describe() + ": layer_sizes entries must be positive");
+    if (s < 1 || s > kMaxWidth)
+      throw std::runtime_error(group.describe() + ": layer_sizes entries must be in [1, " + std::to_string(kMaxWidth) +
+                               "], got " + std::to_string(s));
+  for (std::size_t k = 0; k + 1 < sizes.size(); ++k)
+    if (sizes[k] * sizes[k + 1] > kMaxWeights)
+      throw std::runtime_error(group.describe() + ": layer " + std::to_string(k) + " would hold " +
+                               std::to_string(sizes[k] * sizes[k + 1]) + " weights, more than " +
+                               std::to_string(kMaxWeights));
   Mlp<float> net(sizes);
   for (int k = 0; k < net.num_layers(); ++k) {
     const auto out = static_cast<std::size_t>(sizes[k + 1]), in = static_cast<std::size_t>(sizes[k]);
@@ -78,6 +88,8 @@ Mlp<float> load_mlp(const h5::Group& group) {
     net.weight(k) = w;
     auto b = net.bias(k);
     group.read_into<float>(layer_name(k) + "/bias", {b.data(), out}, {out});
+    if (!w.allFinite() || !b.allFinite())
+      throw std::runtime_error(group.describe() + ": " + layer_name(k) + " holds non-finite weights (NaN or inf)");
   }
   return net;
 }

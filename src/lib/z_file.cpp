@@ -203,7 +203,9 @@ double ZRollout::mean_return() const {
 
 ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t seed, const std::string& policy_text,
               ZRollout* rollout_out) {
-  if (episodes <= 0) throw std::invalid_argument("sample_z: episodes must be positive, got " + std::to_string(episodes));
+  if (episodes <= 0 || episodes > kMaxZEpisodes)
+    throw std::invalid_argument("sample_z: episodes must be in [1, " + std::to_string(kMaxZEpisodes) + "], got " +
+                                std::to_string(episodes));
   const SourcePolicy policy = SourcePolicy::parse(policy_text, source.info.algo);
   const auto n = static_cast<std::size_t>(episodes);
   const Task& task = source.task;
@@ -371,6 +373,11 @@ ZSet read_z_set(const h5::Group& root) {
                                                    static_cast<Eigen::Index>(e.rows));
   z.values.resize(static_cast<Eigen::Index>(e.rows));
   root.read_into<float>("z/values", std::span<float>(z.values.data(), e.rows), {e.rows});
+  // A NaN or an infinity would make every potential built from Z non-finite.
+  if (!z.embeddings.allFinite())
+    throw std::runtime_error(root.describe() + ": z/embeddings holds non-finite values (NaN or inf)");
+  if (!z.values.allFinite())
+    throw std::runtime_error(root.describe() + ": z/values holds non-finite values (NaN or inf)");
   return z;
 }
 
