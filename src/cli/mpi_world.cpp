@@ -1,6 +1,7 @@
 #include "mpi_world.hpp"
 
 #include <algorithm>
+#include <csignal>
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
@@ -25,8 +26,23 @@ void check(int status, const char* call) {
 
 }  // namespace
 
+bool launched_by_mpi() {
+  for (const char* variable : {"PMI_RANK", "PMI_SIZE", "PMI_FD", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE",
+                               "HYDRA_CONTROL_FD", "MPI_LOCALNRANKS"})
+    if (std::getenv(variable) != nullptr) return true;
+  return false;
+}
+
+void restore_default_signals() {
+  if (launched_by_mpi()) return;
+  // UCX (under MPICH) catches these as its library loads, SIGHUP to print
+  // debug information: a single process keeps no MPI, so none of that.
+  for (const int signal : {SIGHUP, SIGSEGV, SIGBUS, SIGILL, SIGFPE}) std::signal(signal, SIG_DFL);
+}
+
 MpiWorld::MpiWorld() {
 #if QSHAPE_MPI
+  if (!launched_by_mpi()) return;
   int provided = 0;
   check(MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided), "MPI_Init_thread");
   initialised_ = true;
@@ -34,6 +50,8 @@ MpiWorld::MpiWorld() {
   check(MPI_Comm_size(MPI_COMM_WORLD, &size_), "MPI_Comm_size");
 #endif
 }
+
+bool MpiWorld::initialised() const { return initialised_; }
 
 void MpiWorld::check_launcher() const {
   // A launcher this build cannot talk to (another MPI's mpiexec, srun
@@ -60,6 +78,7 @@ MpiWorld::~MpiWorld() {
 
 double MpiWorld::sum(double value) const {
 #if QSHAPE_MPI
+  if (!initialised_) return value;
   double total = 0;
   check(MPI_Allreduce(&value, &total, 1, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
   return total;
@@ -70,6 +89,7 @@ double MpiWorld::sum(double value) const {
 
 void MpiWorld::max_each(std::vector<std::uint8_t>& values) const {
 #if QSHAPE_MPI
+  if (!initialised_) return;
   check(MPI_Allreduce(MPI_IN_PLACE, values.data(), static_cast<int>(values.size()), MPI_UINT8_T, MPI_MAX,
                       MPI_COMM_WORLD),
         "MPI_Allreduce");
@@ -86,9 +106,12 @@ std::vector<std::string> MpiWorld::gather_all(const std::string& text) const {
   std::copy(text.begin(), text.end(), mine.begin());
   std::vector<char> all(kTextBytes * static_cast<std::size_t>(size_), '\0');
 #if QSHAPE_MPI
-  check(MPI_Allgather(mine.data(), static_cast<int>(kTextBytes), MPI_CHAR, all.data(), static_cast<int>(kTextBytes),
-                      MPI_CHAR, MPI_COMM_WORLD),
-        "MPI_Allgather");
+  if (initialised_)
+    check(MPI_Allgather(mine.data(), static_cast<int>(kTextBytes), MPI_CHAR, all.data(),
+                        static_cast<int>(kTextBytes), MPI_CHAR, MPI_COMM_WORLD),
+          "MPI_Allgather");
+  else
+    all = mine;
 #else
   all = mine;
 #endif
@@ -99,6 +122,7 @@ std::vector<std::string> MpiWorld::gather_all(const std::string& text) const {
 
 std::vector<double> MpiWorld::gather_all(const std::vector<double>& values) const {
 #if QSHAPE_MPI
+  if (!initialised_) return values;
   const int mine = static_cast<int>(values.size());
   std::vector<int> counts(static_cast<std::size_t>(size_)), offsets(static_cast<std::size_t>(size_));
   check(MPI_Allgather(&mine, 1, MPI_INT, counts.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
@@ -119,15 +143,16 @@ std::vector<double> MpiWorld::gather_all(const std::vector<double>& values) cons
 
 std::string MpiWorld::processor_name() const {
 #if QSHAPE_MPI
-  char name[MPI_MAX_PROCESSOR_NAME] = {};
-  int length = 0;
-  check(MPI_Get_processor_name(name, &length), "MPI_Get_processor_name");
-  return std::string(name, static_cast<std::size_t>(length));
-#else
+  if (initialised_) {
+    char name[MPI_MAX_PROCESSOR_NAME] = {};
+    int length = 0;
+    check(MPI_Get_processor_name(name, &length), "MPI_Get_processor_name");
+    return std::string(name, static_cast<std::size_t>(length));
+  }
+#endif
   char name[256] = {};
   gethostname(name, sizeof name - 1);
   return name;
-#endif
 }
 
 void MpiWorld::abort(int code) const {

@@ -10,9 +10,20 @@
 
 namespace qshape::cli {
 
+// True if an MPI launcher (mpiexec/Hydra, Open MPI's, a PMI or PMIx one such
+// as srun) started this process, by its environment variables: only then is
+// MPI initialised, so that a single-process run needs no /dev/shm.
+bool launched_by_mpi();
+// Outside an MPI launch, gives SIGHUP, SIGSEGV, SIGBUS, SIGILL and SIGFPE
+// their default actions back from the handlers the MPI transport's library
+// (UCX) installs as it loads: SIGHUP then ends the process (exit status 129).
+void restore_default_signals();
+
 class MpiWorld {
  public:
-  MpiWorld();  // MPI_Init_thread (funneled) if built with MPI
+  // MPI_Init_thread (funneled) if built with MPI and started by an MPI
+  // launcher (its environment variables); otherwise a world of this process alone.
+  MpiWorld();
   ~MpiWorld();  // MPI_Finalize
   MpiWorld(const MpiWorld&) = delete;
   MpiWorld& operator=(const MpiWorld&) = delete;
@@ -21,6 +32,8 @@ class MpiWorld {
   // sees each alone (a launcher of another MPI, or a build without MPI).
   void check_launcher() const;
 
+  // True if MPI was initialised (an MPI launch).
+  bool initialised() const;
   int rank() const { return rank_; }
   int size() const { return size_; }
 
