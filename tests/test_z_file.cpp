@@ -657,8 +657,9 @@ TEST_F(ZFileTest, PlotScriptDrawsAPng) {
   for (const auto& [model, task] : {std::pair<fs::path, std::string>{Sources::get().dqn(), "acrobot-restricted"},
                                     {Sources::get().td3(), "pendulum-restricted"}}) {
     const std::string m = shell_quote(model.string());
-    ASSERT_EQ(qshape("sample-z --model " + m + " --episodes 1 --out z.h5").exit_code, 0);
-    ASSERT_EQ(qshape("potential --model " + m + " --z z.h5 --task " + task + " --out phi.h5 --grid 11").exit_code, 0);
+    ASSERT_EQ(qshape("sample-z --model " + m + " --episodes 1 --force --out z.h5").exit_code, 0);
+    ASSERT_EQ(qshape("potential --model " + m + " --z z.h5 --task " + task + " --force --out phi.h5 --grid 11").exit_code,
+              0);
     const CommandResult r = run_command("cd " + shell_quote(dir().string()) + " && /usr/bin/python3 " + script +
                                         " phi.h5 --out phi.png");
     ASSERT_EQ(r.exit_code, 0) << r.output;
