@@ -201,7 +201,9 @@ double ZRollout::mean_return() const {
 
 ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t seed, const std::string& policy_text,
               ZRollout* rollout_out) {
-  if (episodes <= 0) throw std::invalid_argument("sample_z: episodes must be positive, got " + std::to_string(episodes));
+  if (episodes <= 0 || episodes > kMaxZEpisodes)
+    throw std::invalid_argument("sample_z: episodes must be in [1, " + std::to_string(kMaxZEpisodes) + "], got " +
+                                std::to_string(episodes));
   const SourcePolicy policy = SourcePolicy::parse(policy_text, source.info.algo);
   const auto n = static_cast<std::size_t>(episodes);
   const Task& task = source.task;
@@ -375,11 +377,18 @@ ZSet read_z_set(const h5::Group& root) {
                                                    static_cast<Eigen::Index>(e.rows));
   z.values.resize(static_cast<Eigen::Index>(e.rows));
   root.read_into<float>("z/values", std::span<float>(z.values.data(), e.rows), {e.rows});
+  // A NaN or an infinity would make every potential built from Z non-finite.
+  if (!z.embeddings.allFinite())
+    throw std::runtime_error(root.describe() + ": z/embeddings holds non-finite values (NaN or inf)");
+  if (!z.values.allFinite())
+    throw std::runtime_error(root.describe() + ": z/values holds non-finite values (NaN or inf)");
   if (root.attr_string("algo") != "dqn" && version < 2)
     throw std::runtime_error(root.describe() + ": a Z of format version 1 from an actor-critic source, whose "
                              "embeddings read torques in N m; sample Z again from a source of this qshape");
   if (root.exists("z/states")) {
-    const auto obs_dim = static_cast<std::size_t>(root.attr_int("obs_dim"));
+    const std::int64_t dim = root.attr_int("obs_dim");
+    if (dim < 1 || dim > 1024) throw std::runtime_error(root.describe() + ": obs_dim " + std::to_string(dim) + " is out of range");
+    const auto obs_dim = static_cast<std::size_t>(dim);
     z.states.resize(static_cast<Eigen::Index>(obs_dim), static_cast<Eigen::Index>(e.rows));
     root.read_into<float>("z/states", std::span<float>(z.states.data(), obs_dim * e.rows), {e.rows, obs_dim});
   }
@@ -387,6 +396,8 @@ ZSet read_z_set(const h5::Group& root) {
     z.actions.resize(1, static_cast<Eigen::Index>(e.rows));
     root.read_into<float>("z/actions", std::span<float>(z.actions.data(), e.rows), {e.rows});
   }
+  if (!z.states.allFinite() || !z.actions.allFinite())
+    throw std::runtime_error(root.describe() + ": z/states or z/actions holds non-finite values (NaN or inf)");
   return z;
 }
 
