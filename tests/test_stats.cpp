@@ -210,6 +210,146 @@ TEST(Improvement, MannWhitneyFormWithTies) {
   expect_error<std::invalid_argument>([] { probability_of_improvement(V{kNaN}, V{0}); }, {"NaN"});
 }
 
+TEST(Paired, BootstrapOfThePerSeedDifferences) {
+  // x - y = (190, 190, 190) for every seed: every resampled mean difference is 190,
+  // so the paired CI is [190, 190]; the unpaired one (the seeds' spread of +-10 in
+  // each method) is wider.
+  const V shaping{-120, -110, -100}, scratch{-310, -300, -290};
+  const Interval paired = bootstrap_paired_difference_ci(shaping, scratch, 4, 2000);
+  EXPECT_DOUBLE_EQ(paired.low, 190);
+  EXPECT_DOUBLE_EQ(paired.high, 190);
+  const Interval unpaired = bootstrap_mean_difference_ci(shaping, scratch, 4, 2000);
+  EXPECT_LT(unpaired.low, 190);
+  EXPECT_GT(unpaired.high, 190);
+  // d = (0, 1): as for bootstrap_mean_ci of (0, 1), about 2500 of the 10000 sorted means
+  // are 0 and 2500 are 1, so the 95% interval is [0, 1].
+  const Interval two = bootstrap_paired_difference_ci(V{3, 8}, V{3, 7}, 11, 10000);
+  EXPECT_DOUBLE_EQ(two.low, 0);
+  EXPECT_DOUBLE_EQ(two.high, 1);
+  // One resample: the mean of the d's at the indices drawn from
+  // RandomStream(stream_key(seed, 0, kPairedBootstrapDomain)).next_below(n), in order.
+  const V x{10, 25, 30, 47}, y{9, 20, 33, 40};  // d = 1, 5, -3, 7
+  const V d{1, 5, -3, 7};
+  RandomStream stream(stream_key(77, 0, kPairedBootstrapDomain));
+  double sum = 0;
+  for (int k = 0; k < 4; ++k) sum += d[stream.next_below(4)];
+  const Interval one = bootstrap_paired_difference_ci(x, y, 77, 1);
+  EXPECT_DOUBLE_EQ(one.low, sum / 4);
+  EXPECT_DOUBLE_EQ(one.high, sum / 4);
+  // One pair: [d0, d0].
+  const Interval single = bootstrap_paired_difference_ci(V{5}, V{2}, 0, 50);
+  EXPECT_DOUBLE_EQ(single.low, 3);
+  EXPECT_DOUBLE_EQ(single.high, 3);
+  expect_error<std::invalid_argument>([] { bootstrap_paired_difference_ci(V{1, 2}, V{1}, 0, 10); },
+                                      {"bootstrap_paired_difference_ci", "different sizes", "2 and 1"});
+  expect_error<std::invalid_argument>([] { bootstrap_paired_difference_ci(V{}, V{}, 0, 10); }, {"empty"});
+}
+
+TEST(Paired, ProbabilityOfImprovementCountsSeeds) {
+  // Pairs (1, 0) win, (2, 2) tie, (3, 5) lose, (4, 1) win: (1 + 0.5 + 0 + 1) / 4 = 0.625.
+  EXPECT_DOUBLE_EQ(paired_probability_of_improvement(V{1, 2, 3, 4}, V{0, 2, 5, 1}), 0.625);
+  // The same runs unpaired (Mann-Whitney over all 16 couples): x = 1 beats 0, ties 1 -> 1.5;
+  // x = 2 beats 0 and 1, ties 2 -> 2.5; x = 3 and x = 4 beat 0, 2, 1 -> 3 each; 10 / 16.
+  EXPECT_DOUBLE_EQ(probability_of_improvement(V{1, 2, 3, 4}, V{0, 2, 5, 1}), 10.0 / 16);
+  EXPECT_DOUBLE_EQ(paired_probability_of_improvement(V{0}, V{0}), 0.5);
+  expect_error<std::invalid_argument>([] { paired_probability_of_improvement(V{kNaN}, V{0}); }, {"NaN"});
+  expect_error<std::invalid_argument>([] { paired_probability_of_improvement(V{1}, V{1, 2}); }, {"different sizes"});
+}
+
+TEST(Aggregate, IqmPoolsTheRunsOfAllCells) {
+  // Pooled 1, 2, 3, 4, 10, 20, 30, 40 (n = 8): drop floor(8/4) = 2 per end -> 3, 4, 10, 20
+  // -> 37 / 4 = 9.25 (not the mean of the cells' IQMs, (2.5 + 25) / 2 = 13.75).
+  const std::vector<V> cells{{4, 1, 3, 2}, {10, 40, 20, 30}};
+  EXPECT_DOUBLE_EQ(aggregate_iqm(cells), 9.25);
+  // A cell with no run is skipped: {7} alone.
+  EXPECT_DOUBLE_EQ(aggregate_iqm(std::vector<V>{{}, {7}}), 7);
+  expect_error<std::invalid_argument>([] { aggregate_iqm(std::vector<V>{{}, {}}); }, {"aggregate_iqm", "no runs"});
+}
+
+TEST(Aggregate, StratifiedBootstrapResamplesWithinCells) {
+  // Cells {5, 5, 5} and {1, 1}: a stratified resample always holds three 5s and two 1s,
+  // so every resample's IQM is that of 1, 1, 5, 5, 5 (drop 1 per end: 1, 5, 5 -> 11/3)
+  // and the interval is [11/3, 11/3]. (Pooled resampling would vary.)
+  const std::vector<V> constant{{5, 5, 5}, {1, 1}};
+  const Interval c = stratified_bootstrap_iqm_ci(constant, 3, 1000);
+  EXPECT_DOUBLE_EQ(c.low, 11.0 / 3);
+  EXPECT_DOUBLE_EQ(c.high, 11.0 / 3);
+  // One resample follows the documented stream: cell by cell, n_c draws from cell c.
+  const std::vector<V> cells{{0.1, 0.4, 0.9}, {0.2, 0.7}};
+  RandomStream stream(stream_key(9, 0, kStratifiedBootstrapDomain));
+  V sample;
+  for (const V& cell : cells)
+    for (std::size_t k = 0; k < cell.size(); ++k) sample.push_back(cell[stream.next_below(cell.size())]);
+  const Interval one = stratified_bootstrap_iqm_ci(cells, 9, 1);
+  EXPECT_DOUBLE_EQ(one.low, iqm(sample));
+  EXPECT_DOUBLE_EQ(one.high, iqm(sample));
+  // Many resamples: inside the range of the runs, around the point estimate
+  // (pooled 0.1 0.2 0.4 0.7 0.9, drop 1 per end -> (0.2 + 0.4 + 0.7) / 3).
+  const Interval ci = stratified_bootstrap_iqm_ci(cells, 9, 4000);
+  EXPECT_DOUBLE_EQ(aggregate_iqm(cells), (0.2 + 0.4 + 0.7) / 3);
+  EXPECT_GE(ci.low, 0.1);
+  EXPECT_LE(ci.high, 0.9);
+  EXPECT_LE(ci.low, aggregate_iqm(cells));
+  EXPECT_GE(ci.high, aggregate_iqm(cells));
+  expect_error<std::invalid_argument>([&] { stratified_bootstrap_iqm_ci(cells, 9, 0); }, {"resamples"});
+}
+
+TEST(Aggregate, ProbabilityOfImprovementIsTheMeanOverCells) {
+  // Cell A paired: (1, 0) win, (2, 2) tie, (3, 4) lose -> 1.5 / 3 = 0.5.
+  // Cell B unpaired: x = (5, 6) vs y = (4): both win -> 1.  Mean over cells: 0.75.
+  const std::vector<CellPair> cells{{{1, 2, 3}, {0, 2, 4}, true}, {{5, 6}, {4}, false}};
+  EXPECT_DOUBLE_EQ(cell_probability_of_improvement(cells[0]), 0.5);
+  EXPECT_DOUBLE_EQ(cell_probability_of_improvement(cells[1]), 1);
+  EXPECT_DOUBLE_EQ(aggregate_probability_of_improvement(cells), 0.75);
+  // Every pair and every unpaired couple a win: every resample gives 1 -> [1, 1].
+  const std::vector<CellPair> wins{{{3, 4}, {1, 2}, true}, {{9, 8, 7}, {1}, false}};
+  const Interval w = stratified_bootstrap_improvement_ci(wins, 0, 500);
+  EXPECT_DOUBLE_EQ(w.low, 1);
+  EXPECT_DOUBLE_EQ(w.high, 1);
+  // One resample follows the documented stream: paired cell draws pair indices,
+  // the unpaired one draws x's then y's.
+  RandomStream stream(stream_key(5, 0, kStratifiedBootstrapDomain + 1));
+  CellPair a{{}, {}, true}, b{{}, {}, false};
+  for (int k = 0; k < 3; ++k) {
+    const std::size_t i = stream.next_below(3);
+    a.x.push_back(cells[0].x[i]);
+    a.y.push_back(cells[0].y[i]);
+  }
+  for (int k = 0; k < 2; ++k) b.x.push_back(cells[1].x[stream.next_below(2)]);
+  b.y.push_back(cells[1].y[stream.next_below(1)]);
+  const double want = (cell_probability_of_improvement(a) + cell_probability_of_improvement(b)) / 2;
+  const Interval one = stratified_bootstrap_improvement_ci(cells, 5, 1);
+  EXPECT_DOUBLE_EQ(one.low, want);
+  EXPECT_DOUBLE_EQ(one.high, want);
+  expect_error<std::invalid_argument>([] { aggregate_probability_of_improvement(std::vector<CellPair>{}); },
+                                      {"no cells"});
+  expect_error<std::invalid_argument>(
+      [] { aggregate_probability_of_improvement(std::vector<CellPair>{{{1, 2}, {1}, true}}); }, {"different sizes"});
+}
+
+TEST(Aggregate, PerformanceProfileCountsRunsAboveTau) {
+  // Pooled 0.1, 0.5, 0.9, 0.5, 0.3: > 0 all 5 -> 1; > 0.3: 0.5, 0.9, 0.5 -> 3/5;
+  // > 0.5: 0.9 -> 1/5 (strictly above); > 0.95: none -> 0.
+  const std::vector<V> cells{{0.1, 0.5}, {0.9, 0.5, 0.3}};
+  const V taus{0, 0.3, 0.5, 0.95};
+  expect_all_eq(performance_profile(cells, taus), {1, 0.6, 0.2, 0});
+  // Constant cells: every stratified resample is the same runs, so the band is the profile.
+  const std::vector<V> constant{{0.2, 0.2}, {0.8}};
+  const Band band = stratified_bootstrap_profile_band(constant, taus, 1, 300);
+  expect_all_eq(band.low, {1, 1.0 / 3, 1.0 / 3, 0});
+  expect_all_eq(band.high, {1, 1.0 / 3, 1.0 / 3, 0});
+  // Otherwise the band holds the profile and is within [0, 1].
+  const Band b = stratified_bootstrap_profile_band(cells, taus, 1, 2000);
+  const V p = performance_profile(cells, taus);
+  for (std::size_t t = 0; t < taus.size(); ++t) {
+    EXPECT_LE(b.low[t], p[t]);
+    EXPECT_GE(b.high[t], p[t]);
+    EXPECT_GE(b.low[t], 0);
+    EXPECT_LE(b.high[t], 1);
+  }
+  expect_error<std::invalid_argument>([&] { performance_profile(std::vector<V>{}, taus); }, {"no runs"});
+}
+
 TEST(Resample, LastEpisodeFinishedAtOrBeforeEachStep) {
   // Episodes end at steps 200, 500, 500, 900 with values 1, 2, 3, 4.
   // step 0, 199: none finished -> NaN; 200, 499: episode 0 -> 1; 500, 899: episodes 1 and 2

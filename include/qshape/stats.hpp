@@ -1,6 +1,8 @@
-// Statistics of learning curves across runs (issue 6): smoothing, location
-// and spread, bootstrap confidence intervals, areas, thresholds, pairwise
-// comparisons, and putting per-episode curves on a common step axis.
+// Statistics of learning curves across runs: smoothing, location and spread,
+// bootstrap confidence intervals, areas, thresholds, pairwise comparisons
+// (unpaired and paired by seed), aggregates across cells in the style of
+// rliable (Agarwal et al. 2021), and putting per-episode curves on a common
+// step axis. Definitions and their reasons: docs/statistics.md.
 //
 // Conventions shared by every function here:
 // - Inputs are spans of doubles; sums are taken left to right in index order
@@ -78,6 +80,78 @@ Interval bootstrap_mean_difference_ci(std::span<const double> x, std::span<const
 
 // Domain (see rng.hpp stream_key) of the bootstrap streams.
 inline constexpr std::uint64_t kBootstrapDomain = 0xB0075;
+
+// ---- Paired comparisons ------------------------------------------------------
+// x[i] and y[i] are the runs of two methods with the same seed (they share
+// the source and the random streams), so the question is about the
+// per-seed differences d[i] = x[i] - y[i].
+
+// Percentile bootstrap CI of mean(d): resample b draws n pair indices
+// uniformly with replacement from RandomStream(stream_key(seed, b,
+// kPairedBootstrapDomain)) with next_below(n), in order, and takes the mean
+// of those d's. n = 1 gives [d0, d0]. Throws if x and y differ in size or
+// are empty, or as bootstrap_mean_ci for resamples and confidence.
+Interval bootstrap_paired_difference_ci(std::span<const double> x, std::span<const double> y, std::uint64_t seed,
+                                        std::size_t resamples = 10000, double confidence = 0.95);
+
+// Paired probability of improvement: the share of pairs with x[i] > y[i],
+// ties counting 1/2: (1 / n) sum_i [x_i > y_i] + 0.5 [x_i = y_i]. Throws if
+// the sizes differ, a sample is empty or holds a NaN.
+double paired_probability_of_improvement(std::span<const double> x, std::span<const double> y);
+
+inline constexpr std::uint64_t kPairedBootstrapDomain = 0xB0077;
+
+// ---- Aggregates across cells (rliable) -----------------------------------------
+// cells[c] holds the (normalised) scores of one method's runs in cell c; a
+// cell with no run is skipped. Stratified bootstrap: every resample draws,
+// cell by cell in order, n_c runs with replacement from cell c's own runs
+// (so every resample has every cell's share of runs), all from one stream
+// per resample, RandomStream(stream_key(seed, b, kStratifiedBootstrapDomain + k)),
+// k = 0 for the IQM, 1 for the probability of improvement, 2 for profiles.
+
+// IQM of the runs of all cells pooled (rliable's aggregate IQM, rule of iqm()).
+// Throws if no cell has a run.
+double aggregate_iqm(std::span<const std::vector<double>> cells);
+
+// Stratified percentile bootstrap CI of aggregate_iqm.
+Interval stratified_bootstrap_iqm_ci(std::span<const std::vector<double>> cells, std::uint64_t seed,
+                                     std::size_t resamples = 10000, double confidence = 0.95);
+
+// One cell's runs of a method (x) and a baseline (y). paired: x[i] and y[i]
+// share a seed (sizes equal); otherwise the runs are not matched.
+struct CellPair {
+  std::vector<double> x, y;
+  bool paired = false;
+};
+
+// The cell's probability of improvement: paired_probability_of_improvement
+// if paired, else probability_of_improvement (Mann-Whitney).
+double cell_probability_of_improvement(const CellPair& cell);
+
+// Probability of improvement across cells: the mean over cells of
+// cell_probability_of_improvement (rliable: each task weighs the same).
+// Throws if cells is empty or a cell has an empty sample.
+double aggregate_probability_of_improvement(std::span<const CellPair> cells);
+
+// Stratified bootstrap CI of aggregate_probability_of_improvement: per
+// resample and cell in order, a paired cell draws n pair indices, an
+// unpaired one n_x indices of x and then n_y of y.
+Interval stratified_bootstrap_improvement_ci(std::span<const CellPair> cells, std::uint64_t seed,
+                                             std::size_t resamples = 10000, double confidence = 0.95);
+
+// Performance profile: for each tau, the fraction of the pooled runs of all
+// cells whose score is > tau (rliable's run-score distribution). Throws if
+// no cell has a run.
+std::vector<double> performance_profile(std::span<const std::vector<double>> cells, std::span<const double> taus);
+
+// Pointwise stratified percentile bootstrap band of performance_profile.
+struct Band {
+  std::vector<double> low, high;
+};
+Band stratified_bootstrap_profile_band(std::span<const std::vector<double>> cells, std::span<const double> taus,
+                                       std::uint64_t seed, std::size_t resamples = 2000, double confidence = 0.95);
+
+inline constexpr std::uint64_t kStratifiedBootstrapDomain = 0xB0078;  // and + 1, + 2
 
 // Area under the curve (x, y) by the trapezoid rule, sum over i of
 // (x[i+1] - x[i]) (y[i] + y[i+1]) / 2, in units of x times units of y

@@ -123,6 +123,173 @@ Interval bootstrap_mean_difference_ci(std::span<const double> x, std::span<const
   return percentile_interval(differences, confidence);
 }
 
+namespace {
+
+void check_pairs(std::span<const double> x, std::span<const double> y, const char* function) {
+  require_nonempty(x, function, "first sample");
+  require_nonempty(y, function, "second sample");
+  if (x.size() != y.size())
+    throw std::invalid_argument(std::string(function) + ": paired samples of different sizes (" +
+                                std::to_string(x.size()) + " and " + std::to_string(y.size()) + ")");
+}
+
+// [x > y] + 0.5 [x = y]; NaN refused.
+double win(double a, double b, const char* function) {
+  if (std::isnan(a) || std::isnan(b)) throw std::invalid_argument(std::string(function) + ": NaN in a sample");
+  return a > b ? 1.0 : (a == b ? 0.5 : 0.0);
+}
+
+std::size_t pooled_size(std::span<const std::vector<double>> cells, const char* function) {
+  std::size_t n = 0;
+  for (const auto& c : cells) n += c.size();
+  if (n == 0) throw std::invalid_argument(std::string(function) + ": no runs in any cell");
+  return n;
+}
+
+// One stratified resample of the pooled runs: n_c draws from each cell c, in order.
+void stratified_resample(std::span<const std::vector<double>> cells, RandomStream& stream, std::vector<double>& out) {
+  out.clear();
+  for (const auto& c : cells)
+    for (std::size_t k = 0; k < c.size(); ++k) out.push_back(c[stream.next_below(c.size())]);
+}
+
+std::vector<double> pooled(std::span<const std::vector<double>> cells) {
+  std::vector<double> out;
+  for (const auto& c : cells) out.insert(out.end(), c.begin(), c.end());
+  return out;
+}
+
+void check_cell_pairs(std::span<const CellPair> cells, const char* function) {
+  if (cells.empty()) throw std::invalid_argument(std::string(function) + ": no cells");
+  for (const CellPair& c : cells) {
+    if (c.paired) check_pairs(c.x, c.y, function);
+    require_nonempty(c.x, function, "first sample of a cell");
+    require_nonempty(c.y, function, "second sample of a cell");
+  }
+}
+
+}  // namespace
+
+Interval bootstrap_paired_difference_ci(std::span<const double> x, std::span<const double> y, std::uint64_t seed,
+                                        std::size_t resamples, double confidence) {
+  check_pairs(x, y, "bootstrap_paired_difference_ci");
+  check_bootstrap(resamples, confidence, "bootstrap_paired_difference_ci");
+  std::vector<double> d(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) d[i] = x[i] - y[i];
+  std::vector<double> means(resamples);
+  for (std::size_t b = 0; b < resamples; ++b) {
+    RandomStream stream(stream_key(seed, b, kPairedBootstrapDomain));
+    means[b] = resampled_mean(d, stream);
+  }
+  return percentile_interval(means, confidence);
+}
+
+double paired_probability_of_improvement(std::span<const double> x, std::span<const double> y) {
+  check_pairs(x, y, "paired_probability_of_improvement");
+  double score = 0;
+  for (std::size_t i = 0; i < x.size(); ++i) score += win(x[i], y[i], "paired_probability_of_improvement");
+  return score / static_cast<double>(x.size());
+}
+
+double aggregate_iqm(std::span<const std::vector<double>> cells) {
+  pooled_size(cells, "aggregate_iqm");
+  return iqm(pooled(cells));
+}
+
+Interval stratified_bootstrap_iqm_ci(std::span<const std::vector<double>> cells, std::uint64_t seed,
+                                     std::size_t resamples, double confidence) {
+  pooled_size(cells, "stratified_bootstrap_iqm_ci");
+  check_bootstrap(resamples, confidence, "stratified_bootstrap_iqm_ci");
+  std::vector<double> values(resamples), sample;
+  for (std::size_t b = 0; b < resamples; ++b) {
+    RandomStream stream(stream_key(seed, b, kStratifiedBootstrapDomain));
+    stratified_resample(cells, stream, sample);
+    values[b] = iqm(sample);
+  }
+  return percentile_interval(values, confidence);
+}
+
+double cell_probability_of_improvement(const CellPair& cell) {
+  return cell.paired ? paired_probability_of_improvement(cell.x, cell.y) : probability_of_improvement(cell.x, cell.y);
+}
+
+double aggregate_probability_of_improvement(std::span<const CellPair> cells) {
+  check_cell_pairs(cells, "aggregate_probability_of_improvement");
+  double sum = 0;
+  for (const CellPair& c : cells) sum += cell_probability_of_improvement(c);
+  return sum / static_cast<double>(cells.size());
+}
+
+Interval stratified_bootstrap_improvement_ci(std::span<const CellPair> cells, std::uint64_t seed,
+                                             std::size_t resamples, double confidence) {
+  check_cell_pairs(cells, "stratified_bootstrap_improvement_ci");
+  check_bootstrap(resamples, confidence, "stratified_bootstrap_improvement_ci");
+  std::vector<double> values(resamples);
+  CellPair r;
+  for (std::size_t b = 0; b < resamples; ++b) {
+    RandomStream stream(stream_key(seed, b, kStratifiedBootstrapDomain + 1));
+    double sum = 0;
+    for (const CellPair& c : cells) {
+      r.paired = c.paired;
+      r.x.clear();
+      r.y.clear();
+      if (c.paired) {
+        for (std::size_t k = 0; k < c.x.size(); ++k) {
+          const std::size_t i = stream.next_below(c.x.size());
+          r.x.push_back(c.x[i]);
+          r.y.push_back(c.y[i]);
+        }
+      } else {
+        for (std::size_t k = 0; k < c.x.size(); ++k) r.x.push_back(c.x[stream.next_below(c.x.size())]);
+        for (std::size_t k = 0; k < c.y.size(); ++k) r.y.push_back(c.y[stream.next_below(c.y.size())]);
+      }
+      sum += cell_probability_of_improvement(r);
+    }
+    values[b] = sum / static_cast<double>(cells.size());
+  }
+  return percentile_interval(values, confidence);
+}
+
+namespace {
+
+std::vector<double> profile_of(std::span<const double> runs, std::span<const double> taus) {
+  std::vector<double> out(taus.size());
+  for (std::size_t t = 0; t < taus.size(); ++t) {
+    std::size_t above = 0;
+    for (double v : runs) above += v > taus[t];
+    out[t] = static_cast<double>(above) / static_cast<double>(runs.size());
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<double> performance_profile(std::span<const std::vector<double>> cells, std::span<const double> taus) {
+  pooled_size(cells, "performance_profile");
+  return profile_of(pooled(cells), taus);
+}
+
+Band stratified_bootstrap_profile_band(std::span<const std::vector<double>> cells, std::span<const double> taus,
+                                       std::uint64_t seed, std::size_t resamples, double confidence) {
+  pooled_size(cells, "stratified_bootstrap_profile_band");
+  check_bootstrap(resamples, confidence, "stratified_bootstrap_profile_band");
+  std::vector<std::vector<double>> per_tau(taus.size(), std::vector<double>(resamples));
+  std::vector<double> sample;
+  for (std::size_t b = 0; b < resamples; ++b) {
+    RandomStream stream(stream_key(seed, b, kStratifiedBootstrapDomain + 2));
+    stratified_resample(cells, stream, sample);
+    const std::vector<double> p = profile_of(sample, taus);
+    for (std::size_t t = 0; t < taus.size(); ++t) per_tau[t][b] = p[t];
+  }
+  Band band;
+  for (auto& values : per_tau) {
+    const Interval i = percentile_interval(values, confidence);
+    band.low.push_back(i.low);
+    band.high.push_back(i.high);
+  }
+  return band;
+}
+
 double area_under_curve(std::span<const double> x, std::span<const double> y) {
   require_nonempty(x, "area_under_curve", "curve");
   if (x.size() != y.size())
