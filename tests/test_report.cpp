@@ -296,19 +296,25 @@ TEST_F(ReportTest, ShapingIsClearlyBetter) {
   const Report report = compute_report(path(), options);
   const CellReport& dqn = report.cells[0];
   ASSERT_EQ(dqn.comparisons.size(), 6u);  // 3 pairs x {auc, final_return}
-  // shaping vs scratch, AUC: -110 - (-300) = +190; every shaping run beats every scratch run: P = 1.
+  // shaping vs scratch, AUC: -110 - (-300) = +190; both have seeds 0, 1, 2, so the
+  // comparison pairs by seed: the differences are 190 for every seed, so every
+  // resampled mean difference is 190 and the CI is [190, 190]; every seed wins: P = 1.
   const Comparison& ss = comparison_of(dqn, "auc", "shaping", "scratch");
+  EXPECT_TRUE(ss.paired);
   EXPECT_DOUBLE_EQ(ss.difference, 190);
   EXPECT_DOUBLE_EQ(ss.mean_method, -110);
   EXPECT_DOUBLE_EQ(ss.mean_baseline, -300);
   EXPECT_EQ(ss.probability_of_improvement, 1);
   const std::vector<double> shaping{-120, -110, -100}, scratch{-310, -300, -290};
-  const stats::Interval ci = stats::bootstrap_mean_difference_ci(shaping, scratch, 0, 3000, 0.95);
+  const stats::Interval ci = stats::bootstrap_paired_difference_ci(shaping, scratch, 0, 3000, 0.95);
   EXPECT_EQ(ss.ci.low, ci.low);
   EXPECT_EQ(ss.ci.high, ci.high);
-  EXPECT_GT(ss.ci.low, 0);  // every resampled difference is within [170, 210]
-  EXPECT_GE(ss.ci.low, 170);
-  EXPECT_LE(ss.ci.high, 210);
+  EXPECT_DOUBLE_EQ(ss.ci.low, 190);
+  EXPECT_DOUBLE_EQ(ss.ci.high, 190);
+  // Unpaired the same runs would give a wider interval (within [170, 210]).
+  const stats::Interval unpaired = stats::bootstrap_mean_difference_ci(shaping, scratch, 0, 3000, 0.95);
+  EXPECT_LT(unpaired.low, 190);
+  EXPECT_GE(unpaired.low, 170);
   // Final return: -60 - (-250) = +190 too.
   EXPECT_DOUBLE_EQ(comparison_of(dqn, "final_return", "shaping", "scratch").difference, 190);
   // shaping vs direct: -110 - (-250) = +140, P = 1.
@@ -316,15 +322,183 @@ TEST_F(ReportTest, ShapingIsClearlyBetter) {
   EXPECT_DOUBLE_EQ(sd.difference, 140);
   EXPECT_EQ(sd.probability_of_improvement, 1);
   EXPECT_GT(sd.ci.low, 0);
-  // direct+shaping {-100, -300} vs scratch {-310, -300, -290}: difference -200 - (-300) = +100;
+  // direct+shaping {-100, -300} (seeds 0, 1; seed 2 failed) vs scratch {-310, -300, -290}
+  // (seeds 0, 1, 2): the seeds differ, so unpaired: difference -200 - (-300) = +100;
   // pairs: -100 beats all 3; -300 beats -310, ties -300 (1/2), loses to -290 -> 4.5 / 6 = 0.75.
   const Comparison& ds = comparison_of(dqn, "auc", "direct+shaping", "scratch");
+  EXPECT_FALSE(ds.paired);
+  const std::vector<double> both{-100, -300};
+  const stats::Interval ds_ci = stats::bootstrap_mean_difference_ci(both, scratch, 0, 3000, 0.95);
+  EXPECT_EQ(ds.ci.low, ds_ci.low);
+  EXPECT_EQ(ds.ci.high, ds_ci.high);
   EXPECT_EQ(ds.n_method, 2u);
   EXPECT_EQ(ds.n_baseline, 3u);
   EXPECT_DOUBLE_EQ(ds.difference, 100);
   EXPECT_DOUBLE_EQ(ds.probability_of_improvement, 0.75);
   // The reverse question has the opposite sign: scratch is worse than shaping.
   EXPECT_LT(ss.mean_baseline, ss.mean_method);
+}
+
+// Method variants ("M:opts", the controls) on a tiny hand-built table. Every run is
+// constant (b = 0), so its AUC is its a, and its final return a + 50. Seeds 0, 1, 2.
+//   cell A (dqn, acrobot-restricted; all A's runs span -300..-150, range 150):
+//     scratch                  -300, -290, -280
+//     shaping                  -200, -190, -180
+//     shaping:constant         -210, -180, -180
+//     shaping:random-embedding -260, -150 (seeds 0, 1; seed 2 failed)
+//     direct                   -250, -240, -230
+//     direct:carry             -240, -230, -220
+//   cell B (td3, pendulum-restricted; span -1000..-200, range 800):
+//     scratch -1000, -900, -800;  shaping -400, -300, -200
+class VariantReportTest : public testing::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    std::vector<ConstructedRun> runs;
+    const auto add = [&](const std::string& cell, const std::string& method, std::int64_t seed, double a) {
+      const bool dqn = cell == kDqn;
+      const std::string task = dqn ? "acrobot-restricted" : "pendulum-restricted";
+      if (std::isnan(a)) runs.push_back({cell, method, task, dqn ? "acrobot" : "pendulum", dqn ? "dqn" : "td3", seed,
+                                         "failed", TrainCurves{}});
+      else runs.push_back({cell, method, task, dqn ? "acrobot" : "pendulum", dqn ? "dqn" : "td3", seed, "complete",
+                           linear_run(a, 0, a + 50)});
+    };
+    const double failed = std::nan("");
+    const std::vector<std::pair<std::string, std::vector<double>>> a_cell{
+        {"scratch", {-300, -290, -280}},       {"shaping", {-200, -190, -180}},
+        {"shaping:constant", {-210, -180, -180}}, {"shaping:random-embedding", {-260, -150, failed}},
+        {"direct", {-250, -240, -230}},        {"direct:carry", {-240, -230, -220}}};
+    for (int k = 0; k < 3; ++k)
+      for (const auto& [method, values] : a_cell) add(kDqn, method, k, values[static_cast<std::size_t>(k)]);
+    for (int k = 0; k < 3; ++k) {
+      add(kTd3, "scratch", k, -1000 + 100 * k);
+      add(kTd3, "shaping", k, -400 + 100 * k);
+    }
+    write_results(file("variants.h5"), runs);
+  }
+  std::string path() const { return file("variants.h5").string(); }
+};
+
+TEST(ReportPairs, VariantsAreComparedWithTheirBase) {
+  using P = std::vector<std::pair<std::string, std::string>>;
+  EXPECT_EQ(method_base("shaping:random-embedding"), "shaping");
+  EXPECT_EQ(method_base("direct:carry"), "direct");
+  EXPECT_EQ(method_base("direct+shaping"), "direct+shaping");
+  EXPECT_EQ(comparison_pairs({"scratch", "direct", "shaping", "direct+shaping"}),
+            (P{{"shaping", "scratch"}, {"shaping", "direct"}, {"direct+shaping", "scratch"}}));
+  EXPECT_EQ(comparison_pairs({"scratch", "shaping:keep", "shaping", "direct:carry"}),
+            (P{{"shaping", "scratch"}, {"shaping:keep", "shaping"}, {"shaping:keep", "scratch"}}));
+  // Without plain shaping a variant still meets scratch; direct:carry meets direct.
+  EXPECT_EQ(comparison_pairs({"scratch", "shaping:constant", "direct", "direct:carry"}),
+            (P{{"shaping:constant", "scratch"}, {"shaping:constant", "direct"}, {"direct:carry", "direct"}}));
+}
+
+TEST_F(VariantReportTest, VariantsAgainstTheirBaseAndAggregates) {
+  // The labels are HDF5 group names of the summary.
+  {
+    const auto f = h5::File::open(path());
+    EXPECT_TRUE(f.root().is_group("summary/" + kDqn + "/shaping:random-embedding"));
+    EXPECT_TRUE(f.root().is_group("summary/" + kDqn + "/direct:carry"));
+  }
+  ReportOptions options;
+  options.resamples = 2000;
+  options.seed = 3;
+  const Report report = compute_report(path(), options);
+  const CellReport& a = report.cells[0];
+  // Pairs: shaping vs scratch, shaping vs direct; shaping:constant vs shaping, scratch,
+  // direct; shaping:random-embedding vs the same three; direct:carry vs direct -> 9 x 2.
+  EXPECT_EQ(a.comparisons.size(), 18u);
+  // shaping:constant vs shaping, paired: d = -10, +10, 0 -> mean 0, P = (0 + 1 + 0.5) / 3 = 0.5
+  // (unpaired it would be 5/9: -210 beats none, each -180 beats -200, -190 and ties -180).
+  const Comparison& cs = comparison_of(a, "auc", "shaping:constant", "shaping");
+  EXPECT_TRUE(cs.paired);
+  EXPECT_DOUBLE_EQ(cs.difference, 0);
+  EXPECT_DOUBLE_EQ(cs.probability_of_improvement, 0.5);
+  const std::vector<double> constant{-210, -180, -180}, shaping{-200, -190, -180};
+  const stats::Interval ci = stats::bootstrap_paired_difference_ci(constant, shaping, 3, 2000, 0.95);
+  EXPECT_EQ(cs.ci.low, ci.low);
+  EXPECT_EQ(cs.ci.high, ci.high);
+  EXPECT_GE(cs.ci.low, -10);
+  EXPECT_LE(cs.ci.high, 10);
+  // shaping:random-embedding has seeds 0, 1 only: unpaired against shaping's 0, 1, 2;
+  // {-260, -150} vs {-200, -190, -180}: -260 loses all, -150 wins all -> 3 / 6.
+  const Comparison& rs = comparison_of(a, "auc", "shaping:random-embedding", "shaping");
+  EXPECT_FALSE(rs.paired);
+  EXPECT_EQ(rs.n_method, 2u);
+  EXPECT_DOUBLE_EQ(rs.probability_of_improvement, 0.5);
+  EXPECT_DOUBLE_EQ(rs.difference, -205 - (-190));
+  // direct:carry vs direct: +10 for every seed -> [10, 10], P = 1; final return too.
+  const Comparison& dc = comparison_of(a, "final_return", "direct:carry", "direct");
+  EXPECT_TRUE(dc.paired);
+  EXPECT_DOUBLE_EQ(dc.ci.low, 10);
+  EXPECT_DOUBLE_EQ(dc.ci.high, 10);
+  EXPECT_EQ(dc.probability_of_improvement, 1);
+  EXPECT_THROW(comparison_of(a, "auc", "direct:carry", "scratch"), std::runtime_error);
+
+  // Aggregate IQM of shaping's AUC scores, by hand:
+  //   A: (v + 300) / 150 for -200, -190, -180 -> 100/150, 110/150, 120/150
+  //   B: (v + 1000) / 800 for -400, -300, -200 -> 600/800, 700/800, 800/800
+  // Pooled and sorted: 0.667, 0.733, 0.75, 0.8, 0.875, 1; drop floor(6/4) = 1 per end:
+  //   (110/150 + 600/800 + 120/150 + 700/800) / 4 = 0.7895833...
+  // scratch: A 0, 10/150, 20/150; B 0, 100/800, 200/800 -> drop 0 and 0.25:
+  //   (0 + 10/150 + 100/800 + 20/150) / 4 = 0.08125.
+  const Aggregates& g = report.aggregates;
+  EXPECT_TRUE(g.left_out.empty());
+  const auto aggregate = [&](const std::string& metric, const std::string& method) -> const AggregateMethod& {
+    for (const AggregateMethod& m : g.methods)
+      if (m.metric == metric && m.method == method) return m;
+    throw std::runtime_error("no aggregate " + method);
+  };
+  const AggregateMethod& sh = aggregate("auc", "shaping");
+  EXPECT_EQ(sh.cells, 2u);
+  EXPECT_EQ(sh.runs, 6u);
+  EXPECT_DOUBLE_EQ(sh.iqm, (110.0 / 150 + 600.0 / 800 + 120.0 / 150 + 700.0 / 800) / 4);
+  EXPECT_DOUBLE_EQ(aggregate("auc", "scratch").iqm, (0 + 10.0 / 150 + 100.0 / 800 + 20.0 / 150) / 4);
+  // Its CI is the stratified bootstrap of those two cells' scores.
+  const std::vector<std::vector<double>> cells{{100.0 / 150, 110.0 / 150, 120.0 / 150},
+                                               {600.0 / 800, 700.0 / 800, 800.0 / 800}};
+  const stats::Interval sci = stats::stratified_bootstrap_iqm_ci(cells, 3, 2000, 0.95);
+  EXPECT_EQ(sh.ci.low, sci.low);
+  EXPECT_EQ(sh.ci.high, sci.high);
+  // Final returns are AUC + 50: the same scores.
+  EXPECT_DOUBLE_EQ(aggregate("final_return", "shaping").iqm, sh.iqm);
+  // Profile at tau = 37/50 = 0.74: scores above it 0.75, 0.8, 0.875, 1 -> 4/6; at tau = 1: none.
+  ASSERT_EQ(g.taus.size(), 51u);
+  EXPECT_DOUBLE_EQ(sh.profile[37], 4.0 / 6);
+  EXPECT_DOUBLE_EQ(sh.profile[50], 0);
+  EXPECT_DOUBLE_EQ(sh.profile[0], 1);  // every shaping score is > 0
+  EXPECT_DOUBLE_EQ(aggregate("auc", "scratch").profile[0], 4.0 / 6);  // the two 0s are not > 0
+  // Variants appear only in the cell that has them.
+  EXPECT_EQ(aggregate("auc", "shaping:constant").cells, 1u);
+  EXPECT_EQ(aggregate("auc", "shaping:random-embedding").runs, 2u);
+  // Probability of improvement across cells: shaping beats scratch on every seed of both cells.
+  bool found = false;
+  for (const AggregateComparison& c : g.comparisons)
+    if (c.metric == "auc" && c.method == "shaping" && c.baseline == "scratch") {
+      found = true;
+      EXPECT_EQ(c.cells, 2u);
+      EXPECT_EQ(c.paired_cells, 2u);
+      EXPECT_DOUBLE_EQ(c.probability_of_improvement, 1);
+      EXPECT_DOUBLE_EQ(c.ci.low, 1);
+    }
+  EXPECT_TRUE(found);
+
+  // The text: full labels, columns wide enough, the pairing said.
+  std::ostringstream out;
+  print_report(out, report);
+  const std::string text = out.str();
+  for (const std::string& part :
+       {std::string("\n  shaping:random-embedding   2/3  "), std::string("\n  direct:carry               3/3  "),
+        std::string("\n  shaping:random-embedding vs shaping AUC    difference -15.0"),
+        std::string("(unpaired: seeds differ, n 2 vs 3)"),
+        std::string("\n  shaping:constant vs shaping         AUC    difference +0.0"),
+        std::string("P(improvement) 0.50  (paired by seed, n = 3)"),
+        std::string("\n  shaping                   0.79 ["),
+        std::string("P(improvement) 1.00 [1.00, 1.00] over 2 cells (2 paired by seed)")})
+    EXPECT_NE(text.find(part), std::string::npos) << "missing: " << part << "\n" << text;
+  write_report_csv(dir() / "csv", report);
+  const std::string csv = read_text(dir() / "csv" / "comparisons.csv");
+  EXPECT_NE(csv.find("\n" + kDqn + ",auc,shaping:constant,shaping,3,3,"), std::string::npos) << csv;
 }
 
 TEST_F(ReportTest, PrintsEveryCellMethodAndComparison) {
@@ -338,8 +512,9 @@ TEST_F(ReportTest, PrintsEveryCellMethodAndComparison) {
        {std::string("grid 'constructed', 2 cells, 16 runs (15 complete;"), "\n" + kDqn + "  (dqn: acrobot -> acrobot-restricted, threshold -100, AUC over steps 100..1000)",
         "\n" + kTd3 + "  (td3: pendulum -> pendulum-restricted, threshold -200", std::string("source on acrobot: final -80.0"),
         std::string("\n  scratch            3/3  -250.0 ["), std::string("\n  direct+shaping     2/3"),
-        std::string("shaping vs scratch         AUC    difference +190.0 ["), std::string("P(improvement) 1.00  (n 3 vs 3)"),
-        std::string("direct+shaping vs scratch  AUC    difference +100.0"), std::string("P(improvement) 0.75  (n 2 vs 3)")})
+        std::string("shaping vs scratch         AUC    difference +190.0 ["), std::string("P(improvement) 1.00  (paired by seed, n = 3)"),
+        std::string("direct+shaping vs scratch  AUC    difference +100.0"), std::string("P(improvement) 0.75  (unpaired: seeds differ, n 2 vs 3)"),
+        std::string("\nacross cells (rliable)"), std::string("left out (all runs equal, no scale): auc: " + kTd3)})
     EXPECT_NE(text.find(part), std::string::npos) << "missing: " << part << "\n" << text;
 }
 
@@ -380,12 +555,23 @@ TEST_F(ReportTest, CsvFilesHoldEveryRunAndStatistic) {
   const std::string comparisons = read_text(out / "comparisons.csv");
   EXPECT_EQ(comparisons.substr(0, comparisons.find('\n')),
             "cell,metric,method,baseline,n_method,n_baseline,mean_method,mean_baseline,difference,ci_low,ci_high,"
-            "probability_of_improvement");
+            "probability_of_improvement,paired");
   EXPECT_EQ(std::count(comparisons.begin(), comparisons.end(), '\n'), 7);
   EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,shaping,scratch,3,3,-110,-300,190,"), std::string::npos) << comparisons;
   EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,direct+shaping,scratch,2,3,-200,-300,100,"), std::string::npos)
       << comparisons;
-  EXPECT_NE(comparisons.find(",0.75\n"), std::string::npos) << comparisons;
+  EXPECT_NE(comparisons.find(",0.75,0\n"), std::string::npos) << comparisons;  // unpaired
+  EXPECT_NE(comparisons.find(",190,190,1,1\n"), std::string::npos) << comparisons;  // paired: CI [190, 190]
+
+  // Aggregates: one cell with a scale (the td3 cell's single run has none), 4 methods x 2 metrics.
+  const std::string aggregates = read_text(out / "aggregates.csv");
+  EXPECT_EQ(aggregates.substr(0, aggregates.find('\n')), "metric,method,cells,runs,iqm,ci_low,ci_high");
+  EXPECT_EQ(std::count(aggregates.begin(), aggregates.end(), '\n'), 9);
+  const std::string profiles = read_text(out / "profiles.csv");
+  EXPECT_EQ(profiles.substr(0, profiles.find('\n')), "metric,method,tau,fraction,fraction_low,fraction_high");
+  EXPECT_EQ(std::count(profiles.begin(), profiles.end(), '\n'), 1 + 8 * 51);
+  const std::string pairs = read_text(out / "aggregate_comparisons.csv");
+  EXPECT_NE(pairs.find("\nauc,shaping,scratch,1,1,1,1,1\n"), std::string::npos) << pairs;
 }
 
 TEST_F(ReportTest, BadInputIsAClearError) {

@@ -1,4 +1,4 @@
-// The report of an experiment grid (issue 6): per cell, each method's final
+// The report of an experiment grid: per cell, each method's final
 // return, area under the learning curve and steps to a threshold, with
 // bootstrap confidence intervals, and the comparisons that answer the
 // paper's question (does shaping beat learning from scratch, and direct
@@ -22,11 +22,19 @@
 //   than any step (so the median is "never" unless at least half reach it).
 // - across runs: mean, sample std (n - 1), n, and the percentile bootstrap CI
 //   of the mean (stats::bootstrap_mean_ci).
-// - comparisons (method vs baseline, in the same cell): difference of the
-//   means with stats::bootstrap_mean_difference_ci (runs resampled
-//   independently, which ignores the pairing by seed: conservative), and
-//   stats::probability_of_improvement over the pairs of runs, for AUC and for
-//   final return.
+// - comparisons (method vs baseline, in the same cell; the pairs:
+//   comparison_pairs): for AUC and for final return. Paired by seed when the
+//   two methods have a finite value for exactly the same seeds (each once):
+//   the mean of the per-seed differences with
+//   stats::bootstrap_paired_difference_ci and
+//   stats::paired_probability_of_improvement. Otherwise (a run failed, or the
+//   seeds differ) unpaired: the difference of the means with
+//   stats::bootstrap_mean_difference_ci and the Mann-Whitney
+//   stats::probability_of_improvement over all couples of runs.
+// - aggregates across cells (rliable): per method, the IQM of the runs'
+//   scores min-max normalised per cell, with a stratified bootstrap CI, and
+//   their performance profile; per pair, the probability of improvement
+//   averaged over cells. Rule and reasons: docs/statistics.md.
 #pragma once
 
 #include <cstddef>
@@ -101,14 +109,54 @@ struct Comparison {
   std::string metric, method, baseline;
   std::size_t n_method = 0, n_baseline = 0;
   double mean_method = kReportNaN, mean_baseline = kReportNaN;
-  double difference = kReportNaN;                  // mean_method - mean_baseline
+  double difference = kReportNaN;                  // mean_method - mean_baseline (paired: the mean difference)
   stats::Interval ci{kReportNaN, kReportNaN};      // bootstrap CI of the difference
-  double probability_of_improvement = kReportNaN;  // P(method run > baseline run) + P(=)/2
+  double probability_of_improvement = kReportNaN;  // paired: share of seeds method > baseline, ties 1/2;
+                                                   // unpaired: P(method run > baseline run) + P(=)/2
+  bool paired = false;  // paired by seed (n_method = n_baseline = the seeds)
 };
 
-// The pairs compared in each cell (when both have complete runs):
-// shaping vs scratch, shaping vs direct, direct+shaping vs scratch.
+// The fixed pairs of the paper's methods: shaping vs scratch, shaping vs
+// direct, direct+shaping vs scratch.
 const std::vector<std::pair<std::string, std::string>>& report_comparison_pairs();
+
+// The base of a method label: a variant "M:opts" (a method with non-default
+// options, e.g. "shaping:shuffled", "direct:carry") has base M; a plain
+// label is its own base.
+std::string method_base(const std::string& label);
+
+// The (method, baseline) pairs compared in a cell whose target methods are
+// `methods` (in the grid's order): the fixed pairs present, in their order;
+// then, per variant "M:opts" in order, "M:opts" vs M if M is present,
+// followed by "M:opts" vs every baseline B of a fixed pair (M, B) present.
+std::vector<std::pair<std::string, std::string>> comparison_pairs(const std::vector<std::string>& methods);
+
+// Aggregates across cells, for one metric ("auc" or "final_return").
+// Scores: a run's value min-max normalised within its cell, over the finite
+// values of every complete target run of the cell (all methods):
+// (v - min) / (max - min), so 0 is the cell's worst run and 1 its best. A
+// cell whose runs all have the same value has no scale and is left out.
+struct AggregateMethod {
+  std::string metric, method;
+  std::size_t cells = 0, runs = 0;  // cells with a scored run of the method, and runs
+  double iqm = kReportNaN;          // stats::aggregate_iqm of the scores
+  stats::Interval ci{kReportNaN, kReportNaN};  // stratified bootstrap CI
+  std::vector<double> profile, profile_low, profile_high;  // at Aggregates::taus, with the band
+};
+// The probability of improvement of a pair averaged over the cells that
+// have both (raw values: it does not depend on the normalisation).
+struct AggregateComparison {
+  std::string metric, method, baseline;
+  std::size_t cells = 0, paired_cells = 0;  // cells counted, and of them paired by seed
+  double probability_of_improvement = kReportNaN;
+  stats::Interval ci{kReportNaN, kReportNaN};  // stratified bootstrap CI
+};
+struct Aggregates {
+  std::vector<double> taus;  // the profiles' thresholds: 0, 0.02, ..., 1
+  std::vector<AggregateMethod> methods;          // per metric (auc, final_return), methods in first-seen order
+  std::vector<AggregateComparison> comparisons;  // per metric, pairs in first-seen order
+  std::vector<std::string> left_out;             // "<metric>: <cell>" of cells without a scale
+};
 
 struct CellReport {
   std::string name, algo, source_task, target_task;
@@ -125,6 +173,7 @@ struct Report {
   double confidence = 0;
   std::vector<CellReport> cells;  // in the order of the runs
   std::vector<ReportRun> runs;    // every /runs/<i>, in order
+  Aggregates aggregates;          // across the cells
 };
 
 // Reads a results file and computes the report. Throws std::runtime_error
@@ -135,13 +184,13 @@ Report compute_report(const std::string& path, const ReportOptions& options = {}
 // Prints the report as text (one block per cell).
 void print_report(std::ostream& out, const Report& report);
 
-// Writes dir/runs.csv, dir/summary.csv and dir/comparisons.csv (creating
-// dir if missing); throws naming the path on failure. Columns:
+// Writes dir/runs.csv, dir/summary.csv, dir/comparisons.csv and the
+// aggregates dir/aggregates.csv, dir/aggregate_comparisons.csv and
+// dir/profiles.csv (creating dir if missing); throws naming the path on failure. Columns:
 // docs/results_layout.md, "Report".
 void write_report_csv(const std::filesystem::path& dir, const Report& report);
 
-// The grid's compute next to the machine's limit (issue 6, "Performance"):
-// the FLOPs of every gradient step the complete runs took (counted as
+// The grid's compute next to the machine's limit: the FLOPs of every gradient step the complete runs took (counted as
 // nn_bench.hpp counts them, from each run's resolved settings and `updates`)
 // over the GEMM rate, against the grid's wall time.
 struct ComputeReport {

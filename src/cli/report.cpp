@@ -40,8 +40,9 @@ int shell(const std::string& command) {
   return status != -1 && WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-// Draws the figure with tools/plot_results.py; $QSHAPE_PYTHON overrides /usr/bin/python3.
-void draw_figure(const std::string& results, const std::string& png) {
+// Draws the figure with tools/plot_results.py, with the aggregate panels from
+// the report's CSV files in `stats`; $QSHAPE_PYTHON overrides /usr/bin/python3.
+void draw_figure(const std::string& results, const std::string& png, const std::string& stats) {
   const char* chosen = std::getenv("QSHAPE_PYTHON");
   const std::string python = chosen != nullptr && *chosen ? chosen : "/usr/bin/python3";
   const std::string script = std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py";
@@ -54,7 +55,7 @@ void draw_figure(const std::string& results, const std::string& png) {
                              " cannot import h5py, matplotlib and numpy (apt-get install python3-h5py "
                              "python3-matplotlib)");
   const int code = shell(quote(python) + " " + quote(script) + " " + quote(results) + " --out " + quote(png) +
-                         " >&2");
+                         " --stats " + quote(stats) + " >&2");
   if (code != 0)
     throw std::runtime_error("--png: " + script + " failed (exit " + std::to_string(code) + ") drawing " + png);
 }
@@ -83,9 +84,23 @@ void run(const ReportCommandOptions& o) {
   std::cout.flush();
   if (!o.csv.empty()) {
     write_report_csv(o.csv, report);
-    std::cerr << "wrote " << o.csv << "/{runs,summary,comparisons}.csv\n";
+    std::cerr << "wrote " << o.csv
+              << "/{runs,summary,comparisons,aggregates,aggregate_comparisons,profiles}.csv\n";
   }
-  if (!o.png.empty()) draw_figure(o.results, o.png);
+  if (!o.png.empty()) {
+    if (!o.csv.empty()) return draw_figure(o.results, o.png, o.csv);
+    // The aggregate panels read the report's CSV files: write them to a temporary directory.
+    std::string dir = (std::filesystem::temp_directory_path() / "qshape_report_XXXXXX").string();
+    if (mkdtemp(dir.data()) == nullptr) throw std::runtime_error("--png: cannot create a temporary directory");
+    try {
+      write_report_csv(dir, report);
+      draw_figure(o.results, o.png, dir);
+    } catch (...) {
+      std::filesystem::remove_all(dir);
+      throw;
+    }
+    std::filesystem::remove_all(dir);
+  }
 }
 
 }  // namespace

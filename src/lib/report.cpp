@@ -9,6 +9,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <set>
 #include <stdexcept>
 
 #include "qshape/experiment_config.hpp"
@@ -35,6 +36,7 @@ struct Group {
   std::string method, task;
   std::vector<std::size_t> runs;  // indices into the loaded runs
   std::vector<double> auc, final_return;  // of the complete runs, in run order
+  std::vector<std::int64_t> seeds;         // their seeds
 };
 
 std::string attr_or(const h5::Group& g, const char* name, const std::string& fallback) {
@@ -124,6 +126,7 @@ MethodReport compute_group(const h5::Group& summary_cell, Group& g, std::vector<
     if (run.row.steps_to_threshold) ++m.reached;
     g.auc.push_back(run.row.auc);
     g.final_return.push_back(run.row.final_return);
+    g.seeds.push_back(run.row.seed);
   }
   if (!std::isnan(threshold)) m.median_steps = censored_median(steps);
   m.final_return = estimate(g.final_return, o.seed, o.resamples, o.confidence);
@@ -138,22 +141,128 @@ std::vector<double> finite(const std::vector<double>& v) {
   return out;
 }
 
+const std::vector<double>& values_of(const Group& g, const std::string& metric) {
+  return metric == "auc" ? g.auc : g.final_return;
+}
+
+// The finite values of a group by seed; false if a seed appears twice.
+bool by_seed(const Group& g, const std::string& metric, std::map<std::int64_t, double>& out) {
+  const std::vector<double>& v = values_of(g, metric);
+  for (std::size_t i = 0; i < v.size(); ++i)
+    if (std::isfinite(v[i]) && !out.emplace(g.seeds[i], v[i]).second) return false;
+  return true;
+}
+
+// Method a's and baseline b's finite values, paired by seed (in seed order)
+// when both have exactly the same seeds, each once; else unpaired, in run order.
+stats::CellPair pair_runs(const std::string& metric, const Group& a, const Group& b) {
+  std::map<std::int64_t, double> x, y;
+  stats::CellPair pair;
+  const bool unique = by_seed(a, metric, x) && by_seed(b, metric, y);
+  if (unique && !x.empty() && x.size() == y.size() &&
+      std::equal(x.begin(), x.end(), y.begin(), [](const auto& p, const auto& q) { return p.first == q.first; })) {
+    pair.paired = true;
+    for (const auto& [seed, v] : x) pair.x.push_back(v);
+    for (const auto& [seed, v] : y) pair.y.push_back(v);
+  } else {
+    pair.x = finite(values_of(a, metric));
+    pair.y = finite(values_of(b, metric));
+  }
+  return pair;
+}
+
 Comparison compare(const std::string& metric, const Group& a, const Group& b, const ReportOptions& o) {
-  const std::vector<double> x = finite(metric == "auc" ? a.auc : a.final_return);
-  const std::vector<double> y = finite(metric == "auc" ? b.auc : b.final_return);
+  const stats::CellPair pair = pair_runs(metric, a, b);
+  const std::vector<double>& x = pair.x;
+  const std::vector<double>& y = pair.y;
   Comparison c;
   c.metric = metric;
   c.method = a.method;
   c.baseline = b.method;
   c.n_method = x.size();
   c.n_baseline = y.size();
+  c.paired = pair.paired;
   if (x.empty() || y.empty()) return c;
   c.mean_method = stats::mean(x);
   c.mean_baseline = stats::mean(y);
   c.difference = c.mean_method - c.mean_baseline;
-  c.ci = stats::bootstrap_mean_difference_ci(x, y, o.seed, o.resamples, o.confidence);
-  c.probability_of_improvement = stats::probability_of_improvement(x, y);
+  c.ci = pair.paired ? stats::bootstrap_paired_difference_ci(x, y, o.seed, o.resamples, o.confidence)
+                     : stats::bootstrap_mean_difference_ci(x, y, o.seed, o.resamples, o.confidence);
+  c.probability_of_improvement = stats::cell_probability_of_improvement(pair);
   return c;
+}
+
+// The aggregates being collected over the cells, for one metric.
+struct AggregateWork {
+  std::vector<std::string> methods;                             // first-seen order
+  std::map<std::string, std::vector<std::vector<double>>> scores;  // method -> per cell
+  std::vector<std::pair<std::string, std::string>> pairs;       // first-seen order
+  std::map<std::pair<std::string, std::string>, std::vector<stats::CellPair>> cells;
+};
+
+// Adds one cell's groups to `work`: normalised scores and the compared pairs.
+void collect_aggregates(AggregateWork& work, const std::string& metric, const std::string& cell,
+                        const std::vector<Group>& targets, const std::vector<std::pair<std::string, std::string>>& pairs,
+                        std::vector<std::string>& left_out) {
+  double low = kInf, high = -kInf;
+  for (const Group& g : targets)
+    for (double v : values_of(g, metric))
+      if (std::isfinite(v)) {
+        low = std::min(low, v);
+        high = std::max(high, v);
+      }
+  if (low < high) {
+    for (const Group& g : targets) {
+      std::vector<double> scores;
+      for (double v : values_of(g, metric))
+        if (std::isfinite(v)) scores.push_back((v - low) / (high - low));
+      if (scores.empty()) continue;
+      if (!work.scores.count(g.method)) work.methods.push_back(g.method);
+      work.scores[g.method].push_back(std::move(scores));
+    }
+  } else if (low == high) {
+    left_out.push_back(metric + ": " + cell);
+  }
+  const auto find = [&](const std::string& name) {
+    return std::find_if(targets.begin(), targets.end(), [&](const Group& g) { return g.method == name; });
+  };
+  for (const auto& key : pairs) {
+    stats::CellPair pair = pair_runs(metric, *find(key.first), *find(key.second));
+    if (pair.x.empty() || pair.y.empty()) continue;
+    if (!work.cells.count(key)) work.pairs.push_back(key);
+    work.cells[key].push_back(std::move(pair));
+  }
+}
+
+void finish_aggregates(Aggregates& out, const std::string& metric, const AggregateWork& work,
+                       const ReportOptions& o) {
+  for (const std::string& method : work.methods) {
+    const std::vector<std::vector<double>>& cells = work.scores.at(method);
+    AggregateMethod m;
+    m.metric = metric;
+    m.method = method;
+    m.cells = cells.size();
+    for (const auto& c : cells) m.runs += c.size();
+    m.iqm = stats::aggregate_iqm(cells);
+    m.ci = stats::stratified_bootstrap_iqm_ci(cells, o.seed, o.resamples, o.confidence);
+    m.profile = stats::performance_profile(cells, out.taus);
+    const stats::Band band = stats::stratified_bootstrap_profile_band(cells, out.taus, o.seed, o.resamples, o.confidence);
+    m.profile_low = band.low;
+    m.profile_high = band.high;
+    out.methods.push_back(std::move(m));
+  }
+  for (const auto& key : work.pairs) {
+    const std::vector<stats::CellPair>& cells = work.cells.at(key);
+    AggregateComparison c;
+    c.metric = metric;
+    c.method = key.first;
+    c.baseline = key.second;
+    c.cells = cells.size();
+    for (const auto& cell : cells) c.paired_cells += cell.paired;
+    c.probability_of_improvement = stats::aggregate_probability_of_improvement(cells);
+    c.ci = stats::stratified_bootstrap_improvement_ci(cells, o.seed, o.resamples, o.confidence);
+    out.comparisons.push_back(std::move(c));
+  }
 }
 
 // ---- text -------------------------------------------------------------------
@@ -219,6 +328,47 @@ void summary_row(CsvFile& csv, const CellReport& cell, const MethodReport& m) {
            std::to_string(m.reached), csv_optional(m.median_steps)});
 }
 
+std::string count(std::size_t n, const std::string& noun) {
+  return std::to_string(n) + " " + noun + (n == 1 ? "" : "s");
+}
+
+// The aggregates across cells.
+void print_aggregates(std::ostream& out, const Report& report, int mw, int pw, const std::string& level) {
+  const Aggregates& a = report.aggregates;
+  if (a.methods.empty() && a.comparisons.empty()) return;
+  out << "\nacross cells (rliable): IQM of the runs' scores, each run min-max normalised within its cell over all\n"
+      << "  its target runs (0 = the cell's worst run, 1 its best), with a " << level
+      << " stratified bootstrap CI (runs resampled\n"
+      << "  within cells); P(improvement) = the cells' probabilities of improvement averaged over cells\n";
+  for (const std::string& cell : a.left_out) out << "  left out (all runs equal, no scale): " << cell << "\n";
+  const auto cell_text = [](const AggregateMethod* m) {
+    if (m == nullptr) return std::string("n/a");
+    return num(m->iqm, "%.2f") + " [" + num(m->ci.low, "%.2f") + ", " + num(m->ci.high, "%.2f") + "] (" +
+           count(m->cells, "cell") + ", " + count(m->runs, "run") + ")";
+  };
+  std::vector<std::string> methods;
+  for (const AggregateMethod& m : a.methods)
+    if (std::find(methods.begin(), methods.end(), m.method) == methods.end()) methods.push_back(m.method);
+  char line[1024];
+  std::snprintf(line, sizeof line, "  %-*s  %-38s  %s\n", mw, "method", "IQM AUC score", "IQM final score");
+  out << line;
+  for (const std::string& method : methods) {
+    const AggregateMethod *auc = nullptr, *final_return = nullptr;
+    for (const AggregateMethod& m : a.methods)
+      if (m.method == method) (m.metric == "auc" ? auc : final_return) = &m;
+    std::snprintf(line, sizeof line, "  %-*s  %-38s  %s\n", mw, method.c_str(), cell_text(auc).c_str(),
+                  cell_text(final_return).c_str());
+    out << line;
+  }
+  for (const AggregateComparison& c : a.comparisons) {
+    const std::string name = c.method + " vs " + c.baseline;
+    std::snprintf(line, sizeof line, "  %-*s %-6s P(improvement) %.2f [%.2f, %.2f] over %s (%zu paired by seed)\n",
+                  pw, name.c_str(), c.metric == "auc" ? "AUC" : "final", c.probability_of_improvement, c.ci.low,
+                  c.ci.high, count(c.cells, "cell").c_str(), c.paired_cells);
+    out << line;
+  }
+}
+
 }  // namespace
 
 double default_threshold(const std::string& task) {
@@ -242,6 +392,23 @@ Estimate estimate(const std::vector<double>& values, std::uint64_t seed, std::si
 const std::vector<std::pair<std::string, std::string>>& report_comparison_pairs() {
   static const std::vector<std::pair<std::string, std::string>> pairs{
       {"shaping", "scratch"}, {"shaping", "direct"}, {"direct+shaping", "scratch"}};
+  return pairs;
+}
+
+std::string method_base(const std::string& label) { return label.substr(0, label.find(':')); }
+
+std::vector<std::pair<std::string, std::string>> comparison_pairs(const std::vector<std::string>& methods) {
+  const std::set<std::string> present(methods.begin(), methods.end());
+  std::vector<std::pair<std::string, std::string>> pairs;
+  for (const auto& [method, baseline] : report_comparison_pairs())
+    if (present.count(method) && present.count(baseline)) pairs.emplace_back(method, baseline);
+  for (const std::string& variant : methods) {
+    const std::string base = method_base(variant);
+    if (base == variant) continue;
+    if (present.count(base)) pairs.emplace_back(variant, base);
+    for (const auto& [method, baseline] : report_comparison_pairs())
+      if (method == base && present.count(baseline)) pairs.emplace_back(variant, baseline);
+  }
   return pairs;
 }
 
@@ -306,14 +473,14 @@ Report compute_report(const std::string& path, const ReportOptions& options) {
       if (it->report.algo.empty()) it->report.algo = attr_or(g, "algo", "");
       if (r.role == "source") {
         if (it->report.source_task.empty()) it->report.source_task = r.task;
-        if (!it->source) it->source = Group{"source", r.task, {}, {}, {}};
+        if (!it->source) it->source = Group{"source", r.task, {}, {}, {}, {}};
         it->source->runs.push_back(r.index);
       } else {
         if (it->report.target_task.empty()) it->report.target_task = r.task;
         if (it->report.source_task.empty()) it->report.source_task = attr_or(g, "source_task", "");
         auto m = std::find_if(it->targets.begin(), it->targets.end(), [&](const Group& t) { return t.method == r.method; });
         if (m == it->targets.end()) {
-          it->targets.push_back(Group{r.method, r.task, {}, {}, {}});
+          it->targets.push_back(Group{r.method, r.task, {}, {}, {}, {}});
           m = it->targets.end() - 1;
         }
         m->runs.push_back(r.index);
@@ -331,6 +498,8 @@ Report compute_report(const std::string& path, const ReportOptions& options) {
       return step;
     };
 
+    AggregateWork aggregate_auc, aggregate_final;
+    for (int k = 0; k <= 50; ++k) report.aggregates.taus.push_back(k / 50.0);
     for (CellWork& c : cells) {
       CellReport& cell = c.report;
       const std::string task = cell.target_task.empty() ? cell.source_task : cell.target_task;
@@ -346,19 +515,23 @@ Report compute_report(const std::string& path, const ReportOptions& options) {
       const double from = first_common_step(targets);
       for (Group& g : c.targets)
         cell.methods.push_back(compute_group(summary_cell, g, runs, from, report.window, cell.threshold, options, path));
-      for (const auto& [method, baseline] : report_comparison_pairs()) {
-        const auto find = [&](const std::string& name) {
-          return std::find_if(c.targets.begin(), c.targets.end(), [&](const Group& g) { return g.method == name; });
-        };
-        const auto a = find(method), b = find(baseline);
-        if (a == c.targets.end() || b == c.targets.end()) continue;
+      std::vector<std::string> names;
+      for (const Group& g : c.targets) names.push_back(g.method);
+      const auto pairs = comparison_pairs(names);
+      const auto find = [&](const std::string& name) {
+        return std::find_if(c.targets.begin(), c.targets.end(), [&](const Group& g) { return g.method == name; });
+      };
+      for (const auto& [method, baseline] : pairs)
         for (const char* metric : {"auc", "final_return"}) {
-          Comparison cmp = compare(metric, *a, *b, options);
+          Comparison cmp = compare(metric, *find(method), *find(baseline), options);
           if (cmp.n_method > 0 && cmp.n_baseline > 0) cell.comparisons.push_back(std::move(cmp));
         }
-      }
+      collect_aggregates(aggregate_auc, "auc", cell.name, c.targets, pairs, report.aggregates.left_out);
+      collect_aggregates(aggregate_final, "final_return", cell.name, c.targets, pairs, report.aggregates.left_out);
       report.cells.push_back(std::move(cell));
     }
+    finish_aggregates(report.aggregates, "auc", aggregate_auc, options);
+    finish_aggregates(report.aggregates, "final_return", aggregate_final, options);
     for (LoadedRun& run : runs) report.runs.push_back(std::move(run.row));
   } catch (const std::exception& e) {
     const std::string message = e.what();
@@ -380,8 +553,18 @@ void print_report(std::ostream& out, const Report& report) {
       << "  reach  = runs whose smoothed training return reaches the threshold; median step (never = later than "
          "any)\n"
       << "  [a, b] = " << level << " bootstrap CI of the mean (" << report.resamples
-      << " resamples); std = sample std over runs\n";
-  char line[512];
+      << " resamples); std = sample std over runs\n"
+      << "  vs     = paired by seed where both methods have the same seeds (CI of the mean per-seed difference;\n"
+      << "           P = share of seeds where the method is better, ties 1/2), else unpaired (said so)\n";
+  // Columns as wide as the longest method label (variants such as shaping:random-embedding).
+  std::size_t method_width = 16, pair_width = 26;
+  for (const CellReport& cell : report.cells) {
+    for (const MethodReport& m : cell.methods) method_width = std::max(method_width, m.method.size());
+    for (const Comparison& c : cell.comparisons)
+      pair_width = std::max(pair_width, c.method.size() + 4 + c.baseline.size());
+  }
+  const int mw = static_cast<int>(method_width), pw = static_cast<int>(pair_width);
+  char line[1024];
   for (const CellReport& cell : report.cells) {
     out << "\n" << cell.name << "  (" << (cell.algo.empty() ? "?" : cell.algo) << ": " << cell.source_task << " -> "
         << cell.target_task << ", threshold " << num(cell.threshold, "%g");
@@ -395,7 +578,7 @@ void print_report(std::ostream& out, const Report& report) {
           << num(s.final_return.std) << ", n " << s.final_return.n << "/" << s.runs << "\n";
     }
     if (!cell.methods.empty()) {
-      std::snprintf(line, sizeof line, "  %-16s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", "method", "n",
+      std::snprintf(line, sizeof line, "  %-*s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", mw, "method", "n",
                     ("final [" + level + " CI]").c_str(), "std", ("AUC [" + level + " CI]").c_str(), "std", "reach",
                     "median step");
       out << line;
@@ -403,7 +586,7 @@ void print_report(std::ostream& out, const Report& report) {
     for (const MethodReport& m : cell.methods) {
       const std::string n = std::to_string(m.complete) + "/" + std::to_string(m.runs);
       const std::string reach = std::isnan(cell.threshold) ? "n/a" : std::to_string(m.reached) + "/" + std::to_string(m.complete);
-      std::snprintf(line, sizeof line, "  %-16s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", m.method.c_str(), n.c_str(),
+      std::snprintf(line, sizeof line, "  %-*s %5s  %-28s %7s  %-28s %7s  %7s %12s\n", mw, m.method.c_str(), n.c_str(),
                     with_ci(m.final_return).c_str(), num(m.final_return.std).c_str(), with_ci(m.auc).c_str(),
                     num(m.auc.std).c_str(), reach.c_str(),
                     std::isnan(cell.threshold) || m.complete == 0 ? "n/a" : steps_text(m.median_steps).c_str());
@@ -411,13 +594,17 @@ void print_report(std::ostream& out, const Report& report) {
     }
     for (const Comparison& c : cell.comparisons) {
       const std::string name = c.method + " vs " + c.baseline;
-      std::snprintf(line, sizeof line, "  %-26s %-6s difference %s [%s, %s], P(improvement) %.2f  (n %zu vs %zu)\n",
+      const std::string pairing = c.paired ? "paired by seed, n = " + std::to_string(c.n_method)
+                                           : "unpaired: seeds differ, n " + std::to_string(c.n_method) + " vs " +
+                                                 std::to_string(c.n_baseline);
+      std::snprintf(line, sizeof line, "  %-*s %-6s difference %s [%s, %s], P(improvement) %.2f  (%s)\n", pw,
                     name.c_str(), c.metric == "auc" ? "AUC" : "final", num(c.difference, "%+.1f").c_str(),
                     num(c.ci.low, "%+.1f").c_str(), num(c.ci.high, "%+.1f").c_str(), c.probability_of_improvement,
-                    c.n_method, c.n_baseline);
+                    pairing.c_str());
       out << line;
     }
   }
+  print_aggregates(out, report, mw, pw, level);
 }
 
 void write_report_csv(const fs::path& dir, const Report& report) {
@@ -446,14 +633,38 @@ void write_report_csv(const fs::path& dir, const Report& report) {
 
   CsvFile comparisons(dir / "comparisons.csv");
   comparisons.row({"cell", "metric", "method", "baseline", "n_method", "n_baseline", "mean_method", "mean_baseline",
-                   "difference", "ci_low", "ci_high", "probability_of_improvement"});
+                   "difference", "ci_low", "ci_high", "probability_of_improvement", "paired"});
   for (const CellReport& cell : report.cells)
     for (const Comparison& c : cell.comparisons)
       comparisons.row({cell.name, c.metric, c.method, c.baseline, std::to_string(c.n_method),
                        std::to_string(c.n_baseline), csv_number(c.mean_method), csv_number(c.mean_baseline),
                        csv_number(c.difference), csv_number(c.ci.low), csv_number(c.ci.high),
-                       csv_number(c.probability_of_improvement)});
+                       csv_number(c.probability_of_improvement), c.paired ? "1" : "0"});
   comparisons.close();
+
+  const Aggregates& a = report.aggregates;
+  CsvFile aggregates(dir / "aggregates.csv");
+  aggregates.row({"metric", "method", "cells", "runs", "iqm", "ci_low", "ci_high"});
+  for (const AggregateMethod& m : a.methods)
+    aggregates.row({m.metric, m.method, std::to_string(m.cells), std::to_string(m.runs), csv_number(m.iqm),
+                    csv_number(m.ci.low), csv_number(m.ci.high)});
+  aggregates.close();
+
+  CsvFile aggregate_comparisons(dir / "aggregate_comparisons.csv");
+  aggregate_comparisons.row(
+      {"metric", "method", "baseline", "cells", "paired_cells", "probability_of_improvement", "ci_low", "ci_high"});
+  for (const AggregateComparison& c : a.comparisons)
+    aggregate_comparisons.row({c.metric, c.method, c.baseline, std::to_string(c.cells), std::to_string(c.paired_cells),
+                               csv_number(c.probability_of_improvement), csv_number(c.ci.low), csv_number(c.ci.high)});
+  aggregate_comparisons.close();
+
+  CsvFile profiles(dir / "profiles.csv");
+  profiles.row({"metric", "method", "tau", "fraction", "fraction_low", "fraction_high"});
+  for (const AggregateMethod& m : a.methods)
+    for (std::size_t t = 0; t < a.taus.size(); ++t)
+      profiles.row({m.metric, m.method, csv_number(a.taus[t]), csv_number(m.profile[t]), csv_number(m.profile_low[t]),
+                    csv_number(m.profile_high[t])});
+  profiles.close();
 }
 
 namespace {
