@@ -5,9 +5,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <regex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -681,6 +684,188 @@ TEST_F(ReportTest, CommandDrawsTheFigure) {
                              shell_quote(file("p.png").string()) + " --with-source --x steps");
   EXPECT_EQ(p.exit_code, 0) << p.output;
   EXPECT_TRUE(fs::exists(file("p.png")));
+}
+
+// ---- Figures ------------------------------------------------------------------
+
+bool have_matplotlib() {
+  return run_command("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'").exit_code == 0;
+}
+
+std::string read_binary(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+// Width and height of a PNG from its IHDR chunk (big-endian at bytes 16..23).
+std::pair<unsigned, unsigned> png_size(const fs::path& path) {
+  const std::string b = read_binary(path);
+  if (b.size() < 24 || b.substr(1, 3) != "PNG") return {0, 0};
+  const auto word = [&](std::size_t at) {
+    unsigned v = 0;
+    for (std::size_t k = 0; k < 4; ++k) v = (v << 8) | static_cast<unsigned char>(b[at + k]);
+    return v;
+  };
+  return {word(16), word(20)};
+}
+
+// The text drawn in an SVG (matplotlib keeps text as <text> with svg.fonttype none).
+std::vector<std::string> svg_texts(const std::string& svg) {
+  std::vector<std::string> texts;
+  const std::regex element("<text[^>]*>([^<]*)</text>");
+  for (auto it = std::sregex_iterator(svg.begin(), svg.end(), element); it != std::sregex_iterator(); ++it)
+    texts.push_back((*it)[1]);
+  return texts;
+}
+
+bool any_contains(const std::vector<std::string>& texts, const std::string& part) {
+  return std::any_of(texts.begin(), texts.end(), [&](const std::string& t) { return t.find(part) != std::string::npos; });
+}
+
+// Distinct axes (panels, colour bars) of a matplotlib SVG: its <g id="axes_N"> groups.
+std::size_t svg_axes(const std::string& svg) {
+  std::set<std::string> ids;
+  const std::regex group("id=\"(axes_[0-9]+)\"");
+  for (auto it = std::sregex_iterator(svg.begin(), svg.end(), group); it != std::sregex_iterator(); ++it)
+    ids.insert((*it)[1]);
+  return ids.size();
+}
+
+TEST_F(ReportTest, ResultsFigureHasTheCellsAndTheAggregates) {
+  if (!have_matplotlib()) GTEST_SKIP() << "no /usr/bin/python3 with h5py and matplotlib";
+  ReportOptions options;
+  options.resamples = 200;
+  write_report_csv(file("stats"), compute_report(path(), options));
+  const std::string tool = "/usr/bin/python3 " + shell_quote(std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py") +
+                           " " + shell_quote(path());
+  const auto draw = [&](const std::string& args) {
+    return run_command("cd " + shell_quote(dir().string()) + " && " + tool + " " + args);
+  };
+  // PNG at the default 200 dpi: 2 cells + 2 aggregate panels in one row of 3.5 x 2.75 in
+  // panels plus 0.75 in for the legend: 14 x 3.5 in -> 2800 x 700 px.
+  auto r = draw("--out fig.png --stats stats");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("fig.png")), (std::pair<unsigned, unsigned>{2800, 700}));
+  // Without --stats only the cells: 2 panels, 7 x 3.5 in.
+  r = draw("--out cells.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("cells.png")), (std::pair<unsigned, unsigned>{1400, 700}));
+  // Size and resolution as asked.
+  r = draw("--out sized.png --stats stats --size 8x5 --dpi 300 --font-size 7 --columns 2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("sized.png")), (std::pair<unsigned, unsigned>{2400, 1500}));
+
+  // SVG: vector, text kept as text; read back the panels.
+  r = draw("--out fig.svg --stats stats");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string svg = read_text(file("fig.svg"));
+  EXPECT_EQ(svg_axes(svg), 4u);
+  const std::vector<std::string> texts = svg_texts(svg);
+  for (const char* part : {"across cells: IQM, 95% CI", "across cells: performance profile",
+                                  "n = 2-3 runs per method", "n = 1 run per method", "mean \u00b1 std over runs",
+                                  "IQM of normalised AUC", "environment steps", "episode"})
+    EXPECT_TRUE(any_contains(texts, part)) << "no text '" << part << "' in fig.svg";
+  // The legend is one, outside the panels (a figure legend, not in an axes group).
+  EXPECT_EQ(std::count_if(texts.begin(), texts.end(), [](const std::string& t) { return t == "shaping"; }), 2)
+      << "the legend's entry and the IQM panel's label";
+  // Auto x axis: steps for the Acrobot cell, episodes (integer ticks) for Pendulum: no 1.5.
+  EXPECT_FALSE(any_contains(texts, "1.5")) << "episode ticks are integers";
+  // The grid name is metadata, not drawn.
+  EXPECT_FALSE(any_contains(texts, "constructed"));
+  EXPECT_NE(svg.find("<dc:title>qshape results: constructed</dc:title>"), std::string::npos);
+
+  // Evaluation curves, PDF.
+  r = draw("--out eval.pdf --curves eval --band ci --stats stats --metric final_return");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(read_binary(file("eval.pdf")).substr(0, 5), "%PDF-");
+  r = draw("--out eval.svg --curves eval");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::vector<std::string> eval = svg_texts(read_text(file("eval.svg")));
+  EXPECT_TRUE(any_contains(eval, "evaluation return"));
+  EXPECT_FALSE(any_contains(eval, "moving average"));
+
+  // Bad input: clear messages, nothing written.
+  for (const auto& [args, message] :
+       std::vector<std::pair<std::string, std::string>>{{"--out fig.jpg", "the extension must be one of .png, .pdf, .svg"},
+                                                        {"--out nodir/fig.png", "no directory"},
+                                                        {"--out x.png --stats nothere", "--stats nothere: no such directory"},
+                                                        {"--out x.png --size 3", "expected WxH"}}) {
+    r = draw(args);
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_NE(r.output.find(message), std::string::npos) << args << "\n" << r.output;
+  }
+  EXPECT_FALSE(fs::exists(file("x.png")));
+  fs::create_directories(file("empty"));
+  r = draw("--out x.png --stats empty");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("no aggregates.csv"), std::string::npos) << r.output;
+
+  // `qshape report --png` draws the aggregate panels too (from CSV files it writes and removes).
+  const auto c = cli("report results.h5 --png report.svg --resamples 100");
+  ASSERT_EQ(c.exit_code, 0) << c.output;
+  EXPECT_EQ(svg_axes(read_text(file("report.svg"))), 4u);
+}
+
+TEST_F(ReportTest, PotentialFigureIsAGridWithTheHashInTheMetadata) {
+  if (!have_matplotlib()) GTEST_SKIP() << "no /usr/bin/python3 with h5py and matplotlib";
+  // Two tiny potential files (docs/hdf5_layout.md, "Potential file"): an actor-critic one
+  // with 9 torques, and a DQN one.
+  std::ofstream(file("make.py")) << R"PY(
+import h5py, numpy as np
+for name, torques in (("ac.h5", 9), ("dqn.h5", 0)):
+    with h5py.File(name, "w") as f:
+        f.attrs["qshape_format"] = "qshape-potential"
+        f.attrs["qshape_format_version"] = 1
+        f.attrs["model_hash"] = "fnv1a64:0123456789abcdef"
+        f.attrs["algo"] = "td3" if torques else "dqn"
+        f.attrs["source_task"] = "pendulum"
+        f.attrs["task"] = "pendulum-restricted"
+        f.attrs["z_size"] = 12
+        f.attrs["slice"] = "the whole Pendulum state space: obs = [cos theta, sin theta, thdot]"
+        for k, label in enumerate(("theta (rad)", "thdot (rad/s)")):
+            f["axis_%d" % k] = np.linspace(-1, 1, 5)
+            f["axis_%d" % k].attrs["label"] = label
+        shape = (5, 5, torques) if torques else (5, 5)
+        f["phi"] = np.arange(np.prod(shape), dtype=np.float32).reshape(shape)
+        if torques:
+            f["torques"] = np.linspace(0, 2, torques).astype(np.float32)
+)PY";
+  const std::string in_dir = "cd " + shell_quote(dir().string()) + " && /usr/bin/python3 ";
+  ASSERT_EQ(run_command(in_dir + "make.py").exit_code, 0);
+  const std::string tool = shell_quote(std::string(QSHAPE_TOOLS_DIR) + "/plot_potential.py");
+  // Actor-critic: 4 torque panels and the max, in 2 rows of 3 (one colour bar):
+  // (3 x 3.25 + 1.25) x (2 x 3 + 0.75) in = 11 x 6.75 in -> 2200 x 1350 px at 200 dpi.
+  auto r = run_command(in_dir + tool + " ac.h5 --out ac.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("ac.png")), (std::pair<unsigned, unsigned>{2200, 1350}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac.svg");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string svg = read_text(file("ac.svg"));
+  const std::vector<std::string> texts = svg_texts(svg);
+  // Torques 0, 0.25, ..., 2: picks 0, 3, 5, 8 of linspace(0, 8, 4) rounded -> 0, 0.75, 1.25, 2.
+  for (const char* part : {"a = 0 N", "a = 0.75 N", "a = 1.25 N", "a = 2 N", "max over 9 torques",
+                                  "TD3 source (pendulum) on pendulum-restricted, |Z| = 12"})
+    EXPECT_TRUE(any_contains(texts, part)) << "no text '" << part << "' in ac.svg";
+  EXPECT_EQ(std::count_if(texts.begin(), texts.end(), [](const std::string& t) { return t.find("(s, a = ") != std::string::npos; }),
+            4);
+  // The hash only in the metadata.
+  EXPECT_FALSE(any_contains(texts, "0123456789abcdef"));
+  EXPECT_NE(svg.find("model_hash fnv1a64:0123456789abcdef"), std::string::npos);
+  // DQN: one panel, at least 6 in wide: 6 x 3.75 in -> 1200 x 750; --size and PDF.
+  r = run_command(in_dir + tool + " dqn.h5 --out dqn.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("dqn.png")), (std::pair<unsigned, unsigned>{1200, 750}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac2.png --size 6x4 --dpi 250 --columns 5 --font-size 6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("ac2.png")), (std::pair<unsigned, unsigned>{1500, 1000}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac.pdf");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(read_binary(file("ac.pdf")).substr(0, 5), "%PDF-");
+  r = run_command(in_dir + tool + " ac.h5 --out ac.gif");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("the extension must be one of"), std::string::npos) << r.output;
 }
 
 }  // namespace
