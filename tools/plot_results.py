@@ -263,7 +263,7 @@ def main(argv):
         columns = min(args.columns or 4, panels)
         rows = math.ceil(panels / columns)
         size = args.size or (3.5 * columns, 2.75 * rows + 0.75)
-        fig, axes = plt.subplots(rows, columns, figsize=size, squeeze=False)
+        fig, axes = plt.subplots(rows, columns, figsize=size, squeeze=False, layout="constrained")
         flat = [ax for row in axes for ax in row]
         drawn = {}
         for index, cell in enumerate(cells):
@@ -292,8 +292,8 @@ def main(argv):
         legend = fig.legend([drawn[m] for m in order], order, loc="lower center", bbox_to_anchor=(0.5, 0),
                             ncol=max(1, min(len(order), 6)), title=band, frameon=False)
         # Lay the panels out above the legend, so that it covers no data.
-        height = legend.get_window_extent(fig.canvas.get_renderer()).height / fig.bbox.height
-        fig.tight_layout(rect=(0, min(height + 0.01, 0.6), 1, 1))
+        height = min(legend.get_window_extent(fig.canvas.get_renderer()).height / fig.bbox.height + 0.02, 0.6)
+        fig.get_layout_engine().set(rect=(0, height, 1, 1 - height))
         grid_name = text_attr(f.attrs, "grid_name")
         ext = os.path.splitext(args.out)[1].lower()
         description = f"qshape grid '{grid_name}' from {os.path.abspath(args.results)}; {band}"
