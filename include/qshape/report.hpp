@@ -186,13 +186,14 @@ void print_report(std::ostream& out, const Report& report);
 
 // Writes dir/runs.csv, dir/summary.csv, dir/comparisons.csv and the
 // aggregates dir/aggregates.csv, dir/aggregate_comparisons.csv and
-// dir/profiles.csv (creating dir if missing); throws naming the path on failure. Columns:
-// docs/results_layout.md, "Report".
+// dir/profiles.csv (creating dir if missing); throws naming the path on
+// failure. Columns: docs/results_layout.md, "Report", and docs/statistics.md.
 void write_report_csv(const std::filesystem::path& dir, const Report& report);
 
-// The grid's compute next to the machine's limit: the FLOPs of every gradient step the complete runs took (counted as
-// nn_bench.hpp counts them, from each run's resolved settings and `updates`)
-// over the GEMM rate, against the grid's wall time.
+// The grid's compute next to the machine's limit: the FLOPs of every
+// gradient step the complete runs took (counted as nn_bench.hpp counts them,
+// from each run's resolved settings and `updates`) over the GEMM rate,
+// against the grid's wall time.
 struct ComputeReport {
   std::int64_t updates = 0;   // gradient steps of the complete runs
   double update_flops = 0;    // their counted FLOPs
