@@ -5,9 +5,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <regex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -296,19 +299,25 @@ TEST_F(ReportTest, ShapingIsClearlyBetter) {
   const Report report = compute_report(path(), options);
   const CellReport& dqn = report.cells[0];
   ASSERT_EQ(dqn.comparisons.size(), 6u);  // 3 pairs x {auc, final_return}
-  // shaping vs scratch, AUC: -110 - (-300) = +190; every shaping run beats every scratch run: P = 1.
+  // shaping vs scratch, AUC: -110 - (-300) = +190; both have seeds 0, 1, 2, so the
+  // comparison pairs by seed: the differences are 190 for every seed, so every
+  // resampled mean difference is 190 and the CI is [190, 190]; every seed wins: P = 1.
   const Comparison& ss = comparison_of(dqn, "auc", "shaping", "scratch");
+  EXPECT_TRUE(ss.paired);
   EXPECT_DOUBLE_EQ(ss.difference, 190);
   EXPECT_DOUBLE_EQ(ss.mean_method, -110);
   EXPECT_DOUBLE_EQ(ss.mean_baseline, -300);
   EXPECT_EQ(ss.probability_of_improvement, 1);
   const std::vector<double> shaping{-120, -110, -100}, scratch{-310, -300, -290};
-  const stats::Interval ci = stats::bootstrap_mean_difference_ci(shaping, scratch, 0, 3000, 0.95);
+  const stats::Interval ci = stats::bootstrap_paired_difference_ci(shaping, scratch, 0, 3000, 0.95);
   EXPECT_EQ(ss.ci.low, ci.low);
   EXPECT_EQ(ss.ci.high, ci.high);
-  EXPECT_GT(ss.ci.low, 0);  // every resampled difference is within [170, 210]
-  EXPECT_GE(ss.ci.low, 170);
-  EXPECT_LE(ss.ci.high, 210);
+  EXPECT_DOUBLE_EQ(ss.ci.low, 190);
+  EXPECT_DOUBLE_EQ(ss.ci.high, 190);
+  // Unpaired the same runs would give a wider interval (within [170, 210]).
+  const stats::Interval unpaired = stats::bootstrap_mean_difference_ci(shaping, scratch, 0, 3000, 0.95);
+  EXPECT_LT(unpaired.low, 190);
+  EXPECT_GE(unpaired.low, 170);
   // Final return: -60 - (-250) = +190 too.
   EXPECT_DOUBLE_EQ(comparison_of(dqn, "final_return", "shaping", "scratch").difference, 190);
   // shaping vs direct: -110 - (-250) = +140, P = 1.
@@ -316,15 +325,183 @@ TEST_F(ReportTest, ShapingIsClearlyBetter) {
   EXPECT_DOUBLE_EQ(sd.difference, 140);
   EXPECT_EQ(sd.probability_of_improvement, 1);
   EXPECT_GT(sd.ci.low, 0);
-  // direct+shaping {-100, -300} vs scratch {-310, -300, -290}: difference -200 - (-300) = +100;
+  // direct+shaping {-100, -300} (seeds 0, 1; seed 2 failed) vs scratch {-310, -300, -290}
+  // (seeds 0, 1, 2): the seeds differ, so unpaired: difference -200 - (-300) = +100;
   // pairs: -100 beats all 3; -300 beats -310, ties -300 (1/2), loses to -290 -> 4.5 / 6 = 0.75.
   const Comparison& ds = comparison_of(dqn, "auc", "direct+shaping", "scratch");
+  EXPECT_FALSE(ds.paired);
+  const std::vector<double> both{-100, -300};
+  const stats::Interval ds_ci = stats::bootstrap_mean_difference_ci(both, scratch, 0, 3000, 0.95);
+  EXPECT_EQ(ds.ci.low, ds_ci.low);
+  EXPECT_EQ(ds.ci.high, ds_ci.high);
   EXPECT_EQ(ds.n_method, 2u);
   EXPECT_EQ(ds.n_baseline, 3u);
   EXPECT_DOUBLE_EQ(ds.difference, 100);
   EXPECT_DOUBLE_EQ(ds.probability_of_improvement, 0.75);
   // The reverse question has the opposite sign: scratch is worse than shaping.
   EXPECT_LT(ss.mean_baseline, ss.mean_method);
+}
+
+// Method variants ("M:opts", the controls) on a tiny hand-built table. Every run is
+// constant (b = 0), so its AUC is its a, and its final return a + 50. Seeds 0, 1, 2.
+//   cell A (dqn, acrobot-restricted; all A's runs span -300..-150, range 150):
+//     scratch                  -300, -290, -280
+//     shaping                  -200, -190, -180
+//     shaping:constant         -210, -180, -180
+//     shaping:random-embedding -260, -150 (seeds 0, 1; seed 2 failed)
+//     direct                   -250, -240, -230
+//     direct:carry             -240, -230, -220
+//   cell B (td3, pendulum-restricted; span -1000..-200, range 800):
+//     scratch -1000, -900, -800;  shaping -400, -300, -200
+class VariantReportTest : public testing::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    std::vector<ConstructedRun> runs;
+    const auto add = [&](const std::string& cell, const std::string& method, std::int64_t seed, double a) {
+      const bool dqn = cell == kDqn;
+      const std::string task = dqn ? "acrobot-restricted" : "pendulum-restricted";
+      if (std::isnan(a)) runs.push_back({cell, method, task, dqn ? "acrobot" : "pendulum", dqn ? "dqn" : "td3", seed,
+                                         "failed", TrainCurves{}});
+      else runs.push_back({cell, method, task, dqn ? "acrobot" : "pendulum", dqn ? "dqn" : "td3", seed, "complete",
+                           linear_run(a, 0, a + 50)});
+    };
+    const double failed = std::nan("");
+    const std::vector<std::pair<std::string, std::vector<double>>> a_cell{
+        {"scratch", {-300, -290, -280}},       {"shaping", {-200, -190, -180}},
+        {"shaping:constant", {-210, -180, -180}}, {"shaping:random-embedding", {-260, -150, failed}},
+        {"direct", {-250, -240, -230}},        {"direct:carry", {-240, -230, -220}}};
+    for (int k = 0; k < 3; ++k)
+      for (const auto& [method, values] : a_cell) add(kDqn, method, k, values[static_cast<std::size_t>(k)]);
+    for (int k = 0; k < 3; ++k) {
+      add(kTd3, "scratch", k, -1000 + 100 * k);
+      add(kTd3, "shaping", k, -400 + 100 * k);
+    }
+    write_results(file("variants.h5"), runs);
+  }
+  std::string path() const { return file("variants.h5").string(); }
+};
+
+TEST(ReportPairs, VariantsAreComparedWithTheirBase) {
+  using P = std::vector<std::pair<std::string, std::string>>;
+  EXPECT_EQ(method_base("shaping:random-embedding"), "shaping");
+  EXPECT_EQ(method_base("direct:carry"), "direct");
+  EXPECT_EQ(method_base("direct+shaping"), "direct+shaping");
+  EXPECT_EQ(comparison_pairs({"scratch", "direct", "shaping", "direct+shaping"}),
+            (P{{"shaping", "scratch"}, {"shaping", "direct"}, {"direct+shaping", "scratch"}}));
+  EXPECT_EQ(comparison_pairs({"scratch", "shaping:keep", "shaping", "direct:carry"}),
+            (P{{"shaping", "scratch"}, {"shaping:keep", "shaping"}, {"shaping:keep", "scratch"}}));
+  // Without plain shaping a variant still meets scratch; direct:carry meets direct.
+  EXPECT_EQ(comparison_pairs({"scratch", "shaping:constant", "direct", "direct:carry"}),
+            (P{{"shaping:constant", "scratch"}, {"shaping:constant", "direct"}, {"direct:carry", "direct"}}));
+}
+
+TEST_F(VariantReportTest, VariantsAgainstTheirBaseAndAggregates) {
+  // The labels are HDF5 group names of the summary.
+  {
+    const auto f = h5::File::open(path());
+    EXPECT_TRUE(f.root().is_group("summary/" + kDqn + "/shaping:random-embedding"));
+    EXPECT_TRUE(f.root().is_group("summary/" + kDqn + "/direct:carry"));
+  }
+  ReportOptions options;
+  options.resamples = 2000;
+  options.seed = 3;
+  const Report report = compute_report(path(), options);
+  const CellReport& a = report.cells[0];
+  // Pairs: shaping vs scratch, shaping vs direct; shaping:constant vs shaping, scratch,
+  // direct; shaping:random-embedding vs the same three; direct:carry vs direct -> 9 x 2.
+  EXPECT_EQ(a.comparisons.size(), 18u);
+  // shaping:constant vs shaping, paired: d = -10, +10, 0 -> mean 0, P = (0 + 1 + 0.5) / 3 = 0.5
+  // (unpaired it would be 5/9: -210 beats none, each -180 beats -200, -190 and ties -180).
+  const Comparison& cs = comparison_of(a, "auc", "shaping:constant", "shaping");
+  EXPECT_TRUE(cs.paired);
+  EXPECT_DOUBLE_EQ(cs.difference, 0);
+  EXPECT_DOUBLE_EQ(cs.probability_of_improvement, 0.5);
+  const std::vector<double> constant{-210, -180, -180}, shaping{-200, -190, -180};
+  const stats::Interval ci = stats::bootstrap_paired_difference_ci(constant, shaping, 3, 2000, 0.95);
+  EXPECT_EQ(cs.ci.low, ci.low);
+  EXPECT_EQ(cs.ci.high, ci.high);
+  EXPECT_GE(cs.ci.low, -10);
+  EXPECT_LE(cs.ci.high, 10);
+  // shaping:random-embedding has seeds 0, 1 only: unpaired against shaping's 0, 1, 2;
+  // {-260, -150} vs {-200, -190, -180}: -260 loses all, -150 wins all -> 3 / 6.
+  const Comparison& rs = comparison_of(a, "auc", "shaping:random-embedding", "shaping");
+  EXPECT_FALSE(rs.paired);
+  EXPECT_EQ(rs.n_method, 2u);
+  EXPECT_DOUBLE_EQ(rs.probability_of_improvement, 0.5);
+  EXPECT_DOUBLE_EQ(rs.difference, -205 - (-190));
+  // direct:carry vs direct: +10 for every seed -> [10, 10], P = 1; final return too.
+  const Comparison& dc = comparison_of(a, "final_return", "direct:carry", "direct");
+  EXPECT_TRUE(dc.paired);
+  EXPECT_DOUBLE_EQ(dc.ci.low, 10);
+  EXPECT_DOUBLE_EQ(dc.ci.high, 10);
+  EXPECT_EQ(dc.probability_of_improvement, 1);
+  EXPECT_THROW(comparison_of(a, "auc", "direct:carry", "scratch"), std::runtime_error);
+
+  // Aggregate IQM of shaping's AUC scores, by hand:
+  //   A: (v + 300) / 150 for -200, -190, -180 -> 100/150, 110/150, 120/150
+  //   B: (v + 1000) / 800 for -400, -300, -200 -> 600/800, 700/800, 800/800
+  // Pooled and sorted: 0.667, 0.733, 0.75, 0.8, 0.875, 1; drop floor(6/4) = 1 per end:
+  //   (110/150 + 600/800 + 120/150 + 700/800) / 4 = 0.7895833...
+  // scratch: A 0, 10/150, 20/150; B 0, 100/800, 200/800 -> drop 0 and 0.25:
+  //   (0 + 10/150 + 100/800 + 20/150) / 4 = 0.08125.
+  const Aggregates& g = report.aggregates;
+  EXPECT_TRUE(g.left_out.empty());
+  const auto aggregate = [&](const std::string& metric, const std::string& method) -> const AggregateMethod& {
+    for (const AggregateMethod& m : g.methods)
+      if (m.metric == metric && m.method == method) return m;
+    throw std::runtime_error("no aggregate " + method);
+  };
+  const AggregateMethod& sh = aggregate("auc", "shaping");
+  EXPECT_EQ(sh.cells, 2u);
+  EXPECT_EQ(sh.runs, 6u);
+  EXPECT_DOUBLE_EQ(sh.iqm, (110.0 / 150 + 600.0 / 800 + 120.0 / 150 + 700.0 / 800) / 4);
+  EXPECT_DOUBLE_EQ(aggregate("auc", "scratch").iqm, (0 + 10.0 / 150 + 100.0 / 800 + 20.0 / 150) / 4);
+  // Its CI is the stratified bootstrap of those two cells' scores.
+  const std::vector<std::vector<double>> cells{{100.0 / 150, 110.0 / 150, 120.0 / 150},
+                                               {600.0 / 800, 700.0 / 800, 800.0 / 800}};
+  const stats::Interval sci = stats::stratified_bootstrap_iqm_ci(cells, 3, 2000, 0.95);
+  EXPECT_EQ(sh.ci.low, sci.low);
+  EXPECT_EQ(sh.ci.high, sci.high);
+  // Final returns are AUC + 50: the same scores.
+  EXPECT_DOUBLE_EQ(aggregate("final_return", "shaping").iqm, sh.iqm);
+  // Profile at tau = 37/50 = 0.74: scores above it 0.75, 0.8, 0.875, 1 -> 4/6; at tau = 1: none.
+  ASSERT_EQ(g.taus.size(), 51u);
+  EXPECT_DOUBLE_EQ(sh.profile[37], 4.0 / 6);
+  EXPECT_DOUBLE_EQ(sh.profile[50], 0);
+  EXPECT_DOUBLE_EQ(sh.profile[0], 1);  // every shaping score is > 0
+  EXPECT_DOUBLE_EQ(aggregate("auc", "scratch").profile[0], 4.0 / 6);  // the two 0s are not > 0
+  // Variants appear only in the cell that has them.
+  EXPECT_EQ(aggregate("auc", "shaping:constant").cells, 1u);
+  EXPECT_EQ(aggregate("auc", "shaping:random-embedding").runs, 2u);
+  // Probability of improvement across cells: shaping beats scratch on every seed of both cells.
+  bool found = false;
+  for (const AggregateComparison& c : g.comparisons)
+    if (c.metric == "auc" && c.method == "shaping" && c.baseline == "scratch") {
+      found = true;
+      EXPECT_EQ(c.cells, 2u);
+      EXPECT_EQ(c.paired_cells, 2u);
+      EXPECT_DOUBLE_EQ(c.probability_of_improvement, 1);
+      EXPECT_DOUBLE_EQ(c.ci.low, 1);
+    }
+  EXPECT_TRUE(found);
+
+  // The text: full labels, columns wide enough, the pairing said.
+  std::ostringstream out;
+  print_report(out, report);
+  const std::string text = out.str();
+  for (const std::string& part :
+       {std::string("\n  shaping:random-embedding   2/3  "), std::string("\n  direct:carry               3/3  "),
+        std::string("\n  shaping:random-embedding vs shaping AUC    difference -15.0"),
+        std::string("(unpaired: seeds differ, n 2 vs 3)"),
+        std::string("\n  shaping:constant vs shaping         AUC    difference +0.0"),
+        std::string("P(improvement) 0.50  (paired by seed, n = 3)"),
+        std::string("\n  shaping                   0.79 ["),
+        std::string("P(improvement) 1.00 [1.00, 1.00] over 2 cells (2 paired by seed)")})
+    EXPECT_NE(text.find(part), std::string::npos) << "missing: " << part << "\n" << text;
+  write_report_csv(dir() / "csv", report);
+  const std::string csv = read_text(dir() / "csv" / "comparisons.csv");
+  EXPECT_NE(csv.find("\n" + kDqn + ",auc,shaping:constant,shaping,3,3,"), std::string::npos) << csv;
 }
 
 TEST_F(ReportTest, PrintsEveryCellMethodAndComparison) {
@@ -338,8 +515,9 @@ TEST_F(ReportTest, PrintsEveryCellMethodAndComparison) {
        {std::string("grid 'constructed', 2 cells, 16 runs (15 complete;"), "\n" + kDqn + "  (dqn: acrobot -> acrobot-restricted, threshold -100, AUC over steps 100..1000)",
         "\n" + kTd3 + "  (td3: pendulum -> pendulum-restricted, threshold -200", std::string("source on acrobot: final -80.0"),
         std::string("\n  scratch            3/3  -250.0 ["), std::string("\n  direct+shaping     2/3"),
-        std::string("shaping vs scratch         AUC    difference +190.0 ["), std::string("P(improvement) 1.00  (n 3 vs 3)"),
-        std::string("direct+shaping vs scratch  AUC    difference +100.0"), std::string("P(improvement) 0.75  (n 2 vs 3)")})
+        std::string("shaping vs scratch         AUC    difference +190.0 ["), std::string("P(improvement) 1.00  (paired by seed, n = 3)"),
+        std::string("direct+shaping vs scratch  AUC    difference +100.0"), std::string("P(improvement) 0.75  (unpaired: seeds differ, n 2 vs 3)"),
+        std::string("\nacross cells (rliable)"), std::string("left out (all runs equal, no scale): auc: " + kTd3)})
     EXPECT_NE(text.find(part), std::string::npos) << "missing: " << part << "\n" << text;
 }
 
@@ -380,12 +558,23 @@ TEST_F(ReportTest, CsvFilesHoldEveryRunAndStatistic) {
   const std::string comparisons = read_text(out / "comparisons.csv");
   EXPECT_EQ(comparisons.substr(0, comparisons.find('\n')),
             "cell,metric,method,baseline,n_method,n_baseline,mean_method,mean_baseline,difference,ci_low,ci_high,"
-            "probability_of_improvement");
+            "probability_of_improvement,paired");
   EXPECT_EQ(std::count(comparisons.begin(), comparisons.end(), '\n'), 7);
   EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,shaping,scratch,3,3,-110,-300,190,"), std::string::npos) << comparisons;
   EXPECT_NE(comparisons.find("\n" + kDqn + ",auc,direct+shaping,scratch,2,3,-200,-300,100,"), std::string::npos)
       << comparisons;
-  EXPECT_NE(comparisons.find(",0.75\n"), std::string::npos) << comparisons;
+  EXPECT_NE(comparisons.find(",0.75,0\n"), std::string::npos) << comparisons;  // unpaired
+  EXPECT_NE(comparisons.find(",190,190,1,1\n"), std::string::npos) << comparisons;  // paired: CI [190, 190]
+
+  // Aggregates: one cell with a scale (the td3 cell's single run has none), 4 methods x 2 metrics.
+  const std::string aggregates = read_text(out / "aggregates.csv");
+  EXPECT_EQ(aggregates.substr(0, aggregates.find('\n')), "metric,method,cells,runs,iqm,ci_low,ci_high");
+  EXPECT_EQ(std::count(aggregates.begin(), aggregates.end(), '\n'), 9);
+  const std::string profiles = read_text(out / "profiles.csv");
+  EXPECT_EQ(profiles.substr(0, profiles.find('\n')), "metric,method,tau,fraction,fraction_low,fraction_high");
+  EXPECT_EQ(std::count(profiles.begin(), profiles.end(), '\n'), 1 + 8 * 51);
+  const std::string pairs = read_text(out / "aggregate_comparisons.csv");
+  EXPECT_NE(pairs.find("\nauc,shaping,scratch,1,1,1,1,1\n"), std::string::npos) << pairs;
 }
 
 TEST_F(ReportTest, BadInputIsAClearError) {
@@ -495,6 +684,188 @@ TEST_F(ReportTest, CommandDrawsTheFigure) {
                              shell_quote(file("p.png").string()) + " --with-source --x steps");
   EXPECT_EQ(p.exit_code, 0) << p.output;
   EXPECT_TRUE(fs::exists(file("p.png")));
+}
+
+// ---- Figures ------------------------------------------------------------------
+
+bool have_matplotlib() {
+  return run_command("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'").exit_code == 0;
+}
+
+std::string read_binary(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+// Width and height of a PNG from its IHDR chunk (big-endian at bytes 16..23).
+std::pair<unsigned, unsigned> png_size(const fs::path& path) {
+  const std::string b = read_binary(path);
+  if (b.size() < 24 || b.substr(1, 3) != "PNG") return {0, 0};
+  const auto word = [&](std::size_t at) {
+    unsigned v = 0;
+    for (std::size_t k = 0; k < 4; ++k) v = (v << 8) | static_cast<unsigned char>(b[at + k]);
+    return v;
+  };
+  return {word(16), word(20)};
+}
+
+// The text drawn in an SVG (matplotlib keeps text as <text> with svg.fonttype none).
+std::vector<std::string> svg_texts(const std::string& svg) {
+  std::vector<std::string> texts;
+  const std::regex element("<text[^>]*>([^<]*)</text>");
+  for (auto it = std::sregex_iterator(svg.begin(), svg.end(), element); it != std::sregex_iterator(); ++it)
+    texts.push_back((*it)[1]);
+  return texts;
+}
+
+bool any_contains(const std::vector<std::string>& texts, const std::string& part) {
+  return std::any_of(texts.begin(), texts.end(), [&](const std::string& t) { return t.find(part) != std::string::npos; });
+}
+
+// Distinct axes (panels, colour bars) of a matplotlib SVG: its <g id="axes_N"> groups.
+std::size_t svg_axes(const std::string& svg) {
+  std::set<std::string> ids;
+  const std::regex group("id=\"(axes_[0-9]+)\"");
+  for (auto it = std::sregex_iterator(svg.begin(), svg.end(), group); it != std::sregex_iterator(); ++it)
+    ids.insert((*it)[1]);
+  return ids.size();
+}
+
+TEST_F(ReportTest, ResultsFigureHasTheCellsAndTheAggregates) {
+  if (!have_matplotlib()) GTEST_SKIP() << "no /usr/bin/python3 with h5py and matplotlib";
+  ReportOptions options;
+  options.resamples = 200;
+  write_report_csv(file("stats"), compute_report(path(), options));
+  const std::string tool = "/usr/bin/python3 " + shell_quote(std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py") +
+                           " " + shell_quote(path());
+  const auto draw = [&](const std::string& args) {
+    return run_command("cd " + shell_quote(dir().string()) + " && " + tool + " " + args);
+  };
+  // PNG at the default 200 dpi: 2 cells + 2 aggregate panels in one row of 3.5 x 2.75 in
+  // panels plus 0.75 in for the legend: 14 x 3.5 in -> 2800 x 700 px.
+  auto r = draw("--out fig.png --stats stats");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("fig.png")), (std::pair<unsigned, unsigned>{2800, 700}));
+  // Without --stats only the cells: 2 panels, 7 x 3.5 in.
+  r = draw("--out cells.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("cells.png")), (std::pair<unsigned, unsigned>{1400, 700}));
+  // Size and resolution as asked.
+  r = draw("--out sized.png --stats stats --size 8x5 --dpi 300 --font-size 7 --columns 2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("sized.png")), (std::pair<unsigned, unsigned>{2400, 1500}));
+
+  // SVG: vector, text kept as text; read back the panels.
+  r = draw("--out fig.svg --stats stats");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string svg = read_text(file("fig.svg"));
+  EXPECT_EQ(svg_axes(svg), 4u);
+  const std::vector<std::string> texts = svg_texts(svg);
+  for (const char* part : {"across cells: IQM, 95% CI", "across cells: performance profile",
+                                  "n = 2-3 runs per method", "n = 1 run per method", "mean \u00b1 std over runs",
+                                  "IQM of normalised AUC", "environment steps", "episode"})
+    EXPECT_TRUE(any_contains(texts, part)) << "no text '" << part << "' in fig.svg";
+  // The legend is one, outside the panels (a figure legend, not in an axes group).
+  EXPECT_EQ(std::count_if(texts.begin(), texts.end(), [](const std::string& t) { return t == "shaping"; }), 2)
+      << "the legend's entry and the IQM panel's label";
+  // Auto x axis: steps for the Acrobot cell, episodes (integer ticks) for Pendulum: no 1.5.
+  EXPECT_FALSE(any_contains(texts, "1.5")) << "episode ticks are integers";
+  // The grid name is metadata, not drawn.
+  EXPECT_FALSE(any_contains(texts, "constructed"));
+  EXPECT_NE(svg.find("<dc:title>qshape results: constructed</dc:title>"), std::string::npos);
+
+  // Evaluation curves, PDF.
+  r = draw("--out eval.pdf --curves eval --band ci --stats stats --metric final_return");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(read_binary(file("eval.pdf")).substr(0, 5), "%PDF-");
+  r = draw("--out eval.svg --curves eval");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::vector<std::string> eval = svg_texts(read_text(file("eval.svg")));
+  EXPECT_TRUE(any_contains(eval, "evaluation return"));
+  EXPECT_FALSE(any_contains(eval, "moving average"));
+
+  // Bad input: clear messages, nothing written.
+  for (const auto& [args, message] :
+       std::vector<std::pair<std::string, std::string>>{{"--out fig.jpg", "the extension must be one of .png, .pdf, .svg"},
+                                                        {"--out nodir/fig.png", "no directory"},
+                                                        {"--out x.png --stats nothere", "--stats nothere: no such directory"},
+                                                        {"--out x.png --size 3", "expected WxH"}}) {
+    r = draw(args);
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_NE(r.output.find(message), std::string::npos) << args << "\n" << r.output;
+  }
+  EXPECT_FALSE(fs::exists(file("x.png")));
+  fs::create_directories(file("empty"));
+  r = draw("--out x.png --stats empty");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("no aggregates.csv"), std::string::npos) << r.output;
+
+  // `qshape report --png` draws the aggregate panels too (from CSV files it writes and removes).
+  const auto c = cli("report results.h5 --png report.svg --resamples 100");
+  ASSERT_EQ(c.exit_code, 0) << c.output;
+  EXPECT_EQ(svg_axes(read_text(file("report.svg"))), 4u);
+}
+
+TEST_F(ReportTest, PotentialFigureIsAGridWithTheHashInTheMetadata) {
+  if (!have_matplotlib()) GTEST_SKIP() << "no /usr/bin/python3 with h5py and matplotlib";
+  // Two tiny potential files (docs/hdf5_layout.md, "Potential file"): an actor-critic one
+  // with 9 torques, and a DQN one.
+  std::ofstream(file("make.py")) << R"PY(
+import h5py, numpy as np
+for name, torques in (("ac.h5", 9), ("dqn.h5", 0)):
+    with h5py.File(name, "w") as f:
+        f.attrs["qshape_format"] = "qshape-potential"
+        f.attrs["qshape_format_version"] = 1
+        f.attrs["model_hash"] = "fnv1a64:0123456789abcdef"
+        f.attrs["algo"] = "td3" if torques else "dqn"
+        f.attrs["source_task"] = "pendulum"
+        f.attrs["task"] = "pendulum-restricted"
+        f.attrs["z_size"] = 12
+        f.attrs["slice"] = "the whole Pendulum state space: obs = [cos theta, sin theta, thdot]"
+        for k, label in enumerate(("theta (rad)", "thdot (rad/s)")):
+            f["axis_%d" % k] = np.linspace(-1, 1, 5)
+            f["axis_%d" % k].attrs["label"] = label
+        shape = (5, 5, torques) if torques else (5, 5)
+        f["phi"] = np.arange(np.prod(shape), dtype=np.float32).reshape(shape)
+        if torques:
+            f["torques"] = np.linspace(0, 2, torques).astype(np.float32)
+)PY";
+  const std::string in_dir = "cd " + shell_quote(dir().string()) + " && /usr/bin/python3 ";
+  ASSERT_EQ(run_command(in_dir + "make.py").exit_code, 0);
+  const std::string tool = shell_quote(std::string(QSHAPE_TOOLS_DIR) + "/plot_potential.py");
+  // Actor-critic: 4 torque panels and the max, in 2 rows of 3 (one colour bar):
+  // (3 x 3.25 + 1.25) x (2 x 3 + 0.75) in = 11 x 6.75 in -> 2200 x 1350 px at 200 dpi.
+  auto r = run_command(in_dir + tool + " ac.h5 --out ac.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("ac.png")), (std::pair<unsigned, unsigned>{2200, 1350}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac.svg");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string svg = read_text(file("ac.svg"));
+  const std::vector<std::string> texts = svg_texts(svg);
+  // Torques 0, 0.25, ..., 2: picks 0, 3, 5, 8 of linspace(0, 8, 4) rounded -> 0, 0.75, 1.25, 2.
+  for (const char* part : {"a = 0 N", "a = 0.75 N", "a = 1.25 N", "a = 2 N", "max over 9 torques",
+                                  "TD3 source (pendulum) on pendulum-restricted, |Z| = 12"})
+    EXPECT_TRUE(any_contains(texts, part)) << "no text '" << part << "' in ac.svg";
+  EXPECT_EQ(std::count_if(texts.begin(), texts.end(), [](const std::string& t) { return t.find("(s, a = ") != std::string::npos; }),
+            4);
+  // The hash only in the metadata.
+  EXPECT_FALSE(any_contains(texts, "0123456789abcdef"));
+  EXPECT_NE(svg.find("model_hash fnv1a64:0123456789abcdef"), std::string::npos);
+  // DQN: one panel, at least 6 in wide: 6 x 3.75 in -> 1200 x 750; --size and PDF.
+  r = run_command(in_dir + tool + " dqn.h5 --out dqn.png");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("dqn.png")), (std::pair<unsigned, unsigned>{1200, 750}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac2.png --size 6x4 --dpi 250 --columns 5 --font-size 6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(png_size(file("ac2.png")), (std::pair<unsigned, unsigned>{1500, 1000}));
+  r = run_command(in_dir + tool + " ac.h5 --out ac.pdf");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(read_binary(file("ac.pdf")).substr(0, 5), "%PDF-");
+  r = run_command(in_dir + tool + " ac.h5 --out ac.gif");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("the extension must be one of"), std::string::npos) << r.output;
 }
 
 }  // namespace
