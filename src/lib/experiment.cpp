@@ -117,7 +117,8 @@ std::uint64_t estimate_run_bytes(const GridConfig& grid, const RunSpec& run) {
   const CellSpec& cell = grid.cells[run.cell];
   const AlgoConfig& config = run.role == RunRole::Source ? cell.source_config : cell.target_config;
   const Task task = find_task(run.task, grid.user_tasks);
-  ReplaySpec spec{.obs_dim = task.obs_dim(), .potentials = method_uses_shaping(run.method)};
+  ReplaySpec spec{.obs_dim = task.obs_dim(),
+                  .potentials = run.role == RunRole::Target && parse_method(run.method).uses_shaping()};
   std::int64_t widest = 0;
   if (const auto* dqn = std::get_if<DqnConfig>(&config)) {
     spec.capacity = static_cast<std::size_t>(dqn->buffer_size);
