@@ -1,29 +1,39 @@
 // qshape: batched simulation and training for transfer RL across action spaces.
+// Exit statuses: exit_codes.hpp (the table in docs/cli.md).
 #include <exception>
 #include <iostream>
 
 #include "commands.hpp"
+#include "conventions.hpp"
+#include "exit_codes.hpp"
 
 int main(int argc, char** argv) {
-  CLI::App app{"qshape: batched simulation and training for transfer RL across action spaces"};
+  using namespace qshape::cli;
+  CLI::App app{"qshape: batched simulation and training for transfer RL across action spaces", "qshape"};
   app.require_subcommand(1);
-  qshape::cli::add_verify_golden_command(app);
-  qshape::cli::add_bench_command(app);
-  qshape::cli::add_train_command(app);
-  qshape::cli::add_eval_command(app);
-  qshape::cli::add_sample_z_command(app);
-  qshape::cli::add_potential_command(app);
-  qshape::cli::add_experiment_command(app);
-  qshape::cli::add_report_command(app);
+  // Before the subcommands, which copy it.
+  app.footer("Exit status: 0 done, 1 error, 2 usage error, 3 some runs of a grid failed, 128 + N stopped by "
+             "signal N (docs/cli.md).\n");
+  add_verify_golden_command(app);
+  add_bench_command(app);
+  add_train_command(app);
+  add_eval_command(app);
+  add_sample_z_command(app);
+  add_potential_command(app);
+  add_experiment_command(app);
+  add_report_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  } catch (const qshape::cli::ExitCode& e) {
+    return report_parse_error(app, e, argc, argv);
+  } catch (const ExitCode& e) {
     return e.code;
+  } catch (const UsageError& e) {
+    std::cerr << "qshape: error: " << e.what() << "\n";
+    return exit_code::kUsage;
   } catch (const std::exception& e) {
     std::cerr << "qshape: error: " << e.what() << "\n";
-    return 1;
+    return exit_code::kError;
   }
-  return 0;
+  return exit_code::kDone;
 }
