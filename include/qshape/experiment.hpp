@@ -58,6 +58,7 @@ struct ExperimentProgress {
   double elapsed_seconds = 0;
   const RunSpec* last = nullptr;       // the run that just finished
   const RunOutcome* last_outcome = nullptr;
+  double running_seconds = 0;  // how long the runs still in progress have run so far, summed (for an ETA)
 };
 using ExperimentProgressFn = std::function<void(const ExperimentProgress&)>;
 using BetweenRunsFn = std::function<void(std::size_t worker)>;

@@ -44,6 +44,7 @@ struct Progress {
   std::int64_t episodes;
   double recent_mean_return;  // mean of the last 100 training episodes (NaN before the first)
   double elapsed_seconds;
+  std::int64_t updates;  // gradient steps so far
 };
 
 using ProgressFn = std::function<void(const Progress&)>;
@@ -51,7 +52,7 @@ using ProgressFn = std::function<void(const Progress&)>;
 // The bookkeeping every training loop shares (dqn.cpp, actor_critic.cpp):
 // the run's clock, each finished training episode (into curves.episodes, and
 // the last 100 returns for progress lines), the schedule of the periodic
-// evaluations, and progress reports at most once a second.
+// evaluations, and progress reports at most twice a second.
 class TrainingLog {
  public:
   // The run's clock starts here.
@@ -69,7 +70,7 @@ class TrainingLog {
   // run: the final evaluation, of the network the run returns, is the
   // caller's, after its last training phase.
   bool evaluation_due(std::int64_t num_timesteps);
-  // After a training phase: a progress report if a second has passed since the last one.
+  // After a training phase: a progress report if half a second has passed since the last one.
   void phase_done(std::int64_t num_timesteps);
   // The end of the run: curves.steps and curves.wall_time, and a last report.
   void finish(std::int64_t num_timesteps);

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <mutex>
+#include <optional>
 #include <stdexcept>
 #include <thread>
 
@@ -136,6 +137,18 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
       finished[i] = 1;
   }
   std::size_t done = 0, failed = 0;
+  // When each run in progress started (its wait for a source left out).
+  std::vector<std::optional<Clock::time_point>> running(grid.runs.size());
+  const auto running_seconds = [&](Clock::time_point now) {
+    double seconds = 0;
+    for (const auto& began : running)
+      if (began) seconds += seconds_between(*began, now);
+    return seconds;
+  };
+  const auto mark_running = [&](std::size_t index) {
+    std::lock_guard lock(report_lock);
+    running[index] = Clock::now();
+  };
 
   const bool checkpoints = !checkpoint_dir.empty();
   if (checkpoints) {
@@ -164,16 +177,20 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
     }
     std::lock_guard lock(report_lock);
     finished[index] = 1;
+    running[index].reset();
     run_finished.notify_all();
     ++done;
     if (out.status != RunOutcome::Status::Complete) ++failed;
-    if (progress) progress({done, total, failed, seconds_between(start, Clock::now()), &grid.runs[index], &out});
+    const auto now = Clock::now();
+    if (progress)
+      progress({done, total, failed, seconds_between(start, now), &grid.runs[index], &out, running_seconds(now)});
   };
 
   const auto execute = [&](std::size_t index) {
     const RunSpec& run = grid.runs[index];
     RunOutcome& out = outcomes[index];
     const auto began = Clock::now();
+    mark_running(index);
     try {
       if (run.role == RunRole::Source) {
         run_source(grid, run, out);
@@ -181,6 +198,7 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
         if (run.method != "scratch") {  // wait for the source (scratch needs nothing of it)
           std::unique_lock lock(report_lock);
           run_finished.wait(lock, [&] { return finished[run.source_run] != 0; });
+          running[index] = Clock::now();
         }
         const RunOutcome& src = outcomes[run.source_run];
         if (src.status != RunOutcome::Status::Complete && run.method != "scratch") {

@@ -41,7 +41,7 @@ bool TrainingLog::evaluation_due(std::int64_t num_timesteps) {
 }
 
 void TrainingLog::phase_done(std::int64_t num_timesteps) {
-  if (seconds() - last_report_ < 1.0) return;
+  if (seconds() - last_report_ < 0.5) return;
   last_report_ = seconds();
   report(num_timesteps);
 }
@@ -56,7 +56,8 @@ void TrainingLog::report(std::int64_t num_timesteps) const {
   if (!progress_) return;
   const double mean = recent_.empty() ? std::nan("")
                                       : std::accumulate(recent_.begin(), recent_.end(), 0.0) / recent_.size();
-  progress_({num_timesteps, total_timesteps_, static_cast<std::int64_t>(curves_.episodes.size()), mean, seconds()});
+  progress_({num_timesteps, total_timesteps_, static_cast<std::int64_t>(curves_.episodes.size()), mean, seconds(),
+             curves_.updates});
 }
 
 ReturnStats return_stats(const std::vector<double>& returns) {
