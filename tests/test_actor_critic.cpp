@@ -723,7 +723,7 @@ class ActorCriticCliTest : public TempDirTest {
 TEST_F(ActorCriticCliTest, TrainAndEvalActorCriticRunFiles) {
   const std::string small =
       " --steps 400 --set learning_starts=200 --set net_arch_actor=[8] --set net_arch_critic=[8]"
-      " --set eval_episodes=2 --quiet --seed 3";
+      " --set eval_episodes=2 --seed 3";
   for (const std::string algo : {"td3", "ddpg"}) {
     const std::string out = algo + ".h5";
     const auto trained = qshape("train --task pendulum-disjoint --algo " + algo + " --preset zoo --out " + out + small);
@@ -754,7 +754,7 @@ TEST_F(ActorCriticCliTest, TrainAndEvalActorCriticRunFiles) {
   EXPECT_EQ(contradiction.exit_code, 1);
   EXPECT_NE(contradiction.output.find("contradicts --algo td3"), std::string::npos) << contradiction.output;
   const auto unknown = qshape("train --task pendulum --algo sac --out x.h5" + small);
-  EXPECT_NE(unknown.output.find("known algos: dqn, td3, ddpg"), std::string::npos) << unknown.output;
+  EXPECT_NE(unknown.output.find("known algos: ddpg, dqn, td3"), std::string::npos) << unknown.output;
 }
 
 }  // namespace

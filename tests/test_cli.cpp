@@ -1,8 +1,11 @@
 // Tests of the `qshape` program's train and eval commands (src/cli/train.cpp),
 // run as a user would, and of its run files read back with h5py
-// (tools/check_run_file.py) and with qshape's own loader.
+// (tools/check_run_file.py) and with qshape's own loader; of the conventions
+// every command shares (docs/cli.md: errors, exit statuses, integers, --help,
+// --quiet, --json, progress); and of the ETA arithmetic (progress.hpp).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdint>
@@ -15,11 +18,16 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <unistd.h>
 #include <variant>
 #include <vector>
 
+#include "../src/cli/exit_codes.hpp"
+#include "qshape/actor_critic.hpp"
 #include "qshape/dqn.hpp"
+#include "qshape/experiment_config.hpp"
 #include "qshape/hdf5_io.hpp"
+#include "qshape/progress.hpp"
 #include "qshape/run_file.hpp"
 #include "qshape/task.hpp"
 #include "test_support.hpp"
@@ -144,7 +152,7 @@ class JsonParser {
 
 // Small budgets: the paper preset with 2000 steps trains 375 gradient steps.
 const std::string kTrainSmallNoSeed =
-    "--steps 2000 --set learning_starts=500 --set eval_episodes=3 --set eval_freq=1000 --quiet";
+    "--steps 2000 --set learning_starts=500 --set eval_episodes=3 --set eval_freq=1000";
 const std::string kTrainSmall = kTrainSmallNoSeed + " --seed 7";
 
 class CliTest : public testing::TempDirTest {
@@ -421,7 +429,7 @@ INSTANTIATE_TEST_SUITE_P(
         BadTrain{"UnknownPreset", "--preset nope", {"unknown dqn preset 'nope'", "paper", "zoo"}},
         BadTrain{"UnknownAlgo", "--algo ppo", {"unknown algo 'ppo'", "dqn"}},
         BadTrain{"ContinuousTask", "--task pendulum", {"dqn needs a discrete task", "'pendulum'"}},
-        BadTrain{"ZeroSteps", "--steps 0", {"--steps", "not in range 1 to"}}),
+        BadTrain{"ZeroSteps", "--steps 0", {"--steps: must be at least 1, got 0"}}),
     [](const auto& info) { return info.param.name; });
 
 TEST_F(CliTest, TrainWithoutOutIsAnError) {
@@ -542,6 +550,453 @@ TEST_F(CliTest, ThreadCountDoesNotChangeTheRunFile) {
   EXPECT_EQ(j["eval_steps"].integers(), (std::vector<std::int64_t>{65536, 131072}));
   EXPECT_EQ(j["replay"]["size"].integer(), 50'000);
   EXPECT_EQ(j["updates"].integer(), 2 * 7);  // phases of 8 x 2048 steps ending past 16384: 7 of 8
+}
+
+// ---- Command-line conventions (docs/cli.md) ---------------------------------------------------
+
+constexpr auto npos = std::string::npos;
+
+// A run file of a small Q-network with all weights zero (always action 0).
+void write_zero_net(const fs::path& path) {
+  Mlp<float> net({6, 4, 3});
+  net.parameters().setZero();
+  TrainCurves curves;
+  curves.steps = 1;
+  curves.evals.push_back({1, {-500.0}});
+  RunInfo info;
+  info.task = "acrobot";
+  info.algo = "dqn";
+  info.seed = 4;
+  write_run_file(path.string(), info, curves, {{"q_network", &net}}, nullptr);
+}
+
+// A grid whose `direct` run fails at run time (its net_arch differs from its
+// source's), its scratch run and source complete: about 0.1 s of work.
+const char* kFailingGrid = R"([grid]
+name = "fails"
+seeds = 1
+[evaluation]
+eval_freq = 0
+eval_episodes = 1
+[z]
+episodes = 1
+[[cell]]
+algo = "dqn"
+source_task = "acrobot"
+target_task = "acrobot-restricted"
+preset = "zoo"
+source_steps = 600
+target_steps = 600
+methods = ["scratch", "direct"]
+[cell.overrides]
+learning_starts = 100
+[cell.source_overrides]
+net_arch = [16]
+[cell.target_overrides]
+net_arch = [8]
+)";
+
+// Whether python3's json module reads `path` (the JSON is valid, not just
+// what JsonParser accepts); true if there is no python3 to ask.
+bool python_reads_json(const fs::path& path) {
+  if (run_command("python3 -c 'import json'").exit_code != 0) return true;
+  const CommandResult r = run_command("python3 -c 'import json, sys; json.load(open(sys.argv[1]))' " +
+                                      shell_quote(path.string()));
+  if (r.exit_code != 0) ADD_FAILURE() << path << ": " << r.output;
+  return r.exit_code == 0;
+}
+
+TEST_F(CliTest, UnknownCommandsAndOptionsAreNamedWithTheNearest) {
+  const CommandResult command = qshape("trian");
+  EXPECT_EQ(command.exit_code, 2);
+  EXPECT_EQ(command.output.rfind("qshape: error: unknown command 'trian'; did you mean 'train'? (commands: ", 0), 0u)
+      << command.output;
+  EXPECT_NE(command.output.find("\nTry 'qshape --help'."), npos) << command.output;
+  // The unknown option is named, not the --out it leaves missing.
+  const CommandResult option = qshape("train --otu x.h5");
+  EXPECT_EQ(option.exit_code, 2);
+  EXPECT_NE(option.output.find("qshape: error: unknown option '--otu' for 'qshape train'; did you mean '--out'?"), npos)
+      << option.output;
+  EXPECT_EQ(option.output.find("required"), npos) << option.output;
+  EXPECT_NE(option.output.find("Try 'qshape train --help'."), npos) << option.output;
+  const CommandResult equals = qshape("eval run.h5 --episdes=3");
+  EXPECT_EQ(equals.exit_code, 2);
+  EXPECT_NE(equals.output.find("unknown option '--episdes' for 'qshape eval'; did you mean '--episodes'?"), npos)
+      << equals.output;
+  const CommandResult nested = qshape("bench envz");
+  EXPECT_EQ(nested.exit_code, 2);
+  EXPECT_NE(nested.output.find("unknown command 'envz'; did you mean 'envs'? (commands: nn, envs,"), npos)
+      << nested.output;
+  // Nothing near: no suggestion.
+  const CommandResult far = qshape("frobnicate");
+  EXPECT_EQ(far.exit_code, 2);
+  EXPECT_NE(far.output.find("unknown command 'frobnicate' (commands: verify-golden, bench, train,"), npos) << far.output;
+  EXPECT_EQ(far.output.find("did you mean"), npos) << far.output;
+  const CommandResult none = qshape("");
+  EXPECT_EQ(none.exit_code, 2);
+  EXPECT_EQ(none.output.rfind("qshape: error: a command is required (commands: verify-golden, bench,", 0), 0u)
+      << none.output;
+  // Names the registries know.
+  const CommandResult algo = qshape("train --algo dqm --out x.h5");
+  EXPECT_EQ(algo.exit_code, 2);
+  EXPECT_NE(algo.output.find("qshape: error: --algo: unknown algo 'dqm'; did you mean 'dqn'? (known algos: "), npos)
+      << algo.output;
+  const CommandResult method = qshape("train --method shapping --out x.h5");
+  EXPECT_EQ(method.exit_code, 2);
+  EXPECT_NE(method.output.find("unknown method 'shapping'; did you mean 'shaping'?"), npos) << method.output;
+  const CommandResult task = qshape("train --task acrobt --out x.h5");
+  EXPECT_EQ(task.exit_code, 2);
+  EXPECT_NE(task.output.find("qshape: error: unknown task 'acrobt'; did you mean 'acrobot'? (known tasks: acrobot,"),
+            npos)
+      << task.output;
+  const CommandResult preset = qshape("train --algo td3 --task pendulum --preset rltool --out x.h5");
+  EXPECT_EQ(preset.exit_code, 2);
+  EXPECT_NE(preset.output.find("unknown td3 preset 'rltool'; did you mean 'rltools'?"), npos) << preset.output;
+  EXPECT_EQ(entries(), std::vector<std::string>{});
+}
+
+TEST_F(CliTest, IntegersAreWrittenAsUsersWriteThem) {
+  write_zero_net(file("net.h5"));
+  const std::vector<std::pair<std::string, std::int64_t>> accepted = {
+      {"100", 100}, {"1e2", 100}, {"0.1k", 100}, {"1.5e2", 150}, {"2k", 2000}, {"+7", 7}, {"2.50E1", 25}, {"0.000002M", 2}};
+  for (const auto& [text, value] : accepted) {
+    const CommandResult r = qshape("eval net.h5 --json - --episodes " + text);
+    ASSERT_EQ(r.exit_code, 0) << text << ": " << r.output;
+    const Json j = JsonParser(r.output).parse();
+    EXPECT_EQ(j["episodes"].integer(), value) << text;
+    EXPECT_EQ(j["returns"].size(), static_cast<std::size_t>(value)) << text;
+  }
+  const std::vector<std::pair<std::string, std::string>> refused = {
+      {"1.5", "1.5 is not an integer"},
+      {"1e-3", "1e-3 is not an integer"},
+      {"1.5e3x", "1.5e3x is not an integer"},
+      {"ten", "ten is not an integer"},
+      {"1k5", "1k5 is not an integer"},
+      {"1e", "1e is not an integer"},
+      {"0", "must be at least 1, got 0"},
+      {"-3", "must be at least 1, got -3"},
+      {"1e19", "must be at most 9223372036854775807, got 1e19"},
+      {"99999999999999999999999", "must be at most 9223372036854775807, got 99999999999999999999999"},
+      {"1e999999999999", "must be at most 9223372036854775807"},
+  };
+  for (const auto& [text, message] : refused) {
+    const CommandResult r = qshape("eval net.h5 --episodes " + text);
+    EXPECT_EQ(r.exit_code, 2) << text << ": " << r.output;
+    EXPECT_EQ(r.output.rfind("qshape: error: --episodes: " + message, 0), 0u) << text << ": " << r.output;
+  }
+  // Seeds: the whole of uint64, and not one past it; no negative seed.
+  const CommandResult max = qshape("eval net.h5 --episodes 1 --json - --seed 18446744073709551615");
+  ASSERT_EQ(max.exit_code, 0) << max.output;
+  EXPECT_NE(max.output.find("\"seed\": 18446744073709551615,"), npos) << max.output;
+  const CommandResult two_million = qshape("eval net.h5 --episodes 1 --json - --seed 2M");
+  EXPECT_NE(two_million.output.find("\"seed\": 2000000,"), npos) << two_million.output;
+  const CommandResult past = qshape("eval net.h5 --seed 18446744073709551616");
+  EXPECT_EQ(past.exit_code, 2);
+  EXPECT_NE(past.output.find("--seed: must be at most 18446744073709551615, got 18446744073709551616"), npos)
+      << past.output;
+  const CommandResult negative = qshape("train --seed -1 --out x.h5");
+  EXPECT_EQ(negative.exit_code, 2);
+  EXPECT_NE(negative.output.find("qshape: error: --seed: must be at least 0, got -1"), npos) << negative.output;
+  EXPECT_EQ(entries(), std::vector<std::string>{"net.h5"});
+}
+
+TEST_F(CliTest, HelpListsTheValidNames) {
+  const CommandResult train = qshape("train --help");
+  ASSERT_EQ(train.exit_code, 0) << train.output;
+  for (const auto& name : task_names()) EXPECT_NE(train.output.find(name), npos) << name;
+  for (const auto& name : method_names()) EXPECT_NE(train.output.find(name), npos) << name;
+  std::size_t presets = 0;
+  for (const auto& algo : fs::directory_iterator(fs::path(QSHAPE_DATA_DIR) / "presets")) {
+    const std::string name = algo.path().filename().string();
+    for (const auto& preset : fs::directory_iterator(algo.path())) {
+      EXPECT_NE(train.output.find(name + ": "), npos) << name;
+      EXPECT_NE(train.output.find(preset.path().stem().string()), npos) << preset.path();
+      ++presets;
+    }
+  }
+  EXPECT_GE(presets, 6u);
+  EXPECT_NE(train.output.find("Exit status: 0 done, 1 error, 2 usage error, 3 some runs"), npos) << train.output;
+  const CommandResult golden = qshape("verify-golden --help");
+  EXPECT_EQ(golden.exit_code, 0);
+  EXPECT_NE(golden.output.find("--precision double|float"), npos) << golden.output;
+  EXPECT_EQ(golden.output.find("ENUM"), npos) << golden.output;
+  const CommandResult bad_precision = qshape("verify-golden x.csv --precision half");
+  EXPECT_EQ(bad_precision.exit_code, 2);
+  EXPECT_NE(bad_precision.output.find("unknown precision 'half' (known precisions: double, float)"), npos)
+      << bad_precision.output;
+  const CommandResult potential = qshape("potential --help");
+  for (const auto& name : task_names()) EXPECT_NE(potential.output.find(name), npos) << name;
+  const CommandResult report = qshape("report --help");
+  for (const char* option : {"--threshold-dqn", "--threshold-td3", "--threshold-ddpg", "--threshold-acrobot",
+                             "--threshold-pendulum"})
+    EXPECT_NE(report.output.find(option), npos) << option << "\n" << report.output;
+}
+
+TEST_F(CliTest, ExitStatusesFollowTheDocumentedTable) {
+  namespace code = cli::exit_code;
+  EXPECT_EQ(code::kDone, 0);
+  EXPECT_EQ(code::kError, 1);
+  EXPECT_EQ(code::kUsage, 2);
+  EXPECT_EQ(code::kRunsFailed, 3);
+  EXPECT_EQ(code::kHangup, 129);
+  EXPECT_EQ(code::kInterrupt, 130);
+  EXPECT_EQ(code::kTerminate, 143);
+  std::ifstream doc(fs::path(QSHAPE_TOOLS_DIR).parent_path() / "docs" / "cli.md");
+  const std::string table((std::istreambuf_iterator<char>(doc)), {});
+  for (const char* row : {"| 0 | done |", "| 1 | error:", "| 2 | usage:", "| 3 | `experiment`: some runs",
+                          "| 128 + N | stopped by signal N: 129 SIGHUP, 130 SIGINT (Ctrl-C), 143 SIGTERM |"})
+    EXPECT_NE(table.find(row), npos) << row;
+
+  EXPECT_EQ(qshape("train --help").exit_code, code::kDone);
+  EXPECT_EQ(qshape("eval missing.h5").exit_code, code::kError);
+  EXPECT_EQ(qshape("train --steps 1e5x --out x.h5").exit_code, code::kUsage);
+  // A grid with a run that fails: the results are written, the status says so.
+  std::ofstream(file("fails.toml")) << kFailingGrid;
+  const CommandResult grid = qshape("experiment fails.toml --out fails.h5");
+  EXPECT_EQ(grid.exit_code, code::kRunsFailed) << grid.output;
+  EXPECT_TRUE(fs::exists(file("fails.h5")));
+  EXPECT_NE(grid.output.find("2 complete, 1 failed or skipped"), npos) << grid.output;
+  // Progress on a pipe: a line per run, with its ETA.
+  EXPECT_NE(grid.output.find("[3/3] dqn:acrobot->acrobot-restricted/direct/seed0 ("), npos) << grid.output;
+  EXPECT_NE(grid.output.find("|  1 failed, elapsed "), npos) << grid.output;
+  EXPECT_NE(grid.output.find(", ETA 0.0 s\n"), npos) << grid.output;  // nothing left after the last run
+}
+
+TEST_F(CliTest, QuietPrintsNothingButErrors) {
+  const CommandResult train = qshape("train " + kTrainSmall + " --quiet --out run.h5");
+  ASSERT_EQ(train.exit_code, 0) << train.output;
+  EXPECT_EQ(train.output, "");
+  EXPECT_TRUE(fs::exists(file("run.h5")));
+  const CommandResult error = qshape("train --quiet --steps 200 --task pendulum --out x.h5");
+  EXPECT_EQ(error.exit_code, 1);
+  EXPECT_EQ(error.output.rfind("qshape: error: dqn needs a discrete task, got 'pendulum'", 0), 0u) << error.output;
+  EXPECT_EQ(std::count(error.output.begin(), error.output.end(), '\n'), 1) << error.output;
+  std::ofstream(file("fails.toml")) << kFailingGrid;
+  const CommandResult grid = qshape("experiment fails.toml --out fails.h5 --quiet");
+  EXPECT_EQ(grid.exit_code, 3);
+  // Only the run that failed, as one line.
+  EXPECT_EQ(grid.output.rfind("  dqn:acrobot->acrobot-restricted/direct/seed0 failed: direct: the source q_network", 0),
+            0u)
+      << grid.output;
+  EXPECT_EQ(std::count(grid.output.begin(), grid.output.end(), '\n'), 1) << grid.output;
+}
+
+TEST_F(CliTest, JsonOfTrainAndEvalIsWhatTheRunFileHolds) {
+  const CommandResult r = qshape("train " + kTrainSmall + " --json train.json --out run.h5");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("run.h5: 2000 steps"), npos) << r.output;  // the text too, with a FILE
+  // Progress on a pipe: plain lines, the last at the end.
+  EXPECT_NE(r.output.find("\ntrain 100%  2k/2k steps  "), npos) << r.output;
+  EXPECT_EQ(r.output.find('\r'), npos) << r.output;
+  ASSERT_TRUE(python_reads_json(file("train.json")));
+  std::ifstream in(file("train.json"));
+  const Json j = JsonParser(std::string((std::istreambuf_iterator<char>(in)), {})).parse();
+  const h5::Group root = h5::File::open(file("run.h5")).root();
+  EXPECT_EQ(j["command"].string(), "train");
+  EXPECT_EQ(j["out"].string(), "run.h5");
+  EXPECT_EQ(j["task"].string(), "acrobot");
+  EXPECT_EQ(j["algo"].string(), "dqn");
+  EXPECT_EQ(j["method"].string(), "scratch");
+  EXPECT_EQ(j["preset"].string(), "paper");
+  EXPECT_EQ(j["seed"].integer(), 7);
+  EXPECT_EQ(j["steps"].integer(), 2000);
+  EXPECT_EQ(j["updates"].integer(), root.attr_int("updates"));
+  EXPECT_EQ(j["episodes"].integer(),
+            static_cast<std::int64_t>(root.read_1d<double>("curves/train/episode_return").size()));
+  const auto means = root.read_1d<double>("curves/eval/mean_return");
+  const auto eval = root.read_2d<double>("curves/eval/returns");
+  const ReturnStats last = return_stats(std::vector<double>(eval.values.end() - 3, eval.values.end()));
+  EXPECT_EQ(j["final_eval"]["step"].integer(), 2000);
+  EXPECT_EQ(j["final_eval"]["episodes"].integer(), 3);
+  EXPECT_EQ(j["final_eval"]["mean"].number(), means.back());
+  EXPECT_EQ(j["final_eval"]["std"].number(), last.std);
+  EXPECT_EQ(j["final_eval"]["min"].number(), last.min);
+  EXPECT_EQ(j["final_eval"]["max"].number(), last.max);
+  ASSERT_EQ(j["evals"].size(), 2u);
+  EXPECT_EQ(j["evals"][0]["step"].integer(), 1000);
+  EXPECT_EQ(j["evals"][0]["mean"].number(), means.front());
+  EXPECT_GT(j["wall_time"].number(), 0.0);
+  EXPECT_NEAR(j["steps_per_second"].number(), 2000 / j["wall_time"].number(), 1e-9 * j["steps_per_second"].number());
+
+  // --json -: the JSON alone on stdout (with --quiet, nothing on stderr).
+  const CommandResult alone = qshape("eval run.h5 --episodes 4 --seed 12 --json -");
+  ASSERT_EQ(alone.exit_code, 0) << alone.output;
+  std::ofstream(file("eval.json")) << alone.output;
+  ASSERT_TRUE(python_reads_json(file("eval.json")));
+  const Json e = JsonParser(alone.output).parse();
+  const LoadedModel model = load_run_model(file("run.h5").string(), "q_network");
+  const auto returns = evaluate_dqn(model.net, task_by_name("acrobot"), 4, 12);
+  ASSERT_EQ(e["returns"].size(), returns.size());
+  for (std::size_t i = 0; i < returns.size(); ++i) EXPECT_EQ(e["returns"][i].number(), returns[i]) << i;
+  const ReturnStats s = return_stats(returns);
+  EXPECT_EQ(e["command"].string(), "eval");
+  EXPECT_EQ(e["run"].string(), "run.h5");
+  EXPECT_EQ(e["run_seed"].integer(), 7);
+  EXPECT_EQ(e["seed"].integer(), 12);
+  EXPECT_EQ(e["episodes"].integer(), 4);
+  EXPECT_EQ(e["mean"].number(), s.mean);
+  EXPECT_EQ(e["std"].number(), s.std);
+  const CommandResult quiet = qshape("train " + kTrainSmall + " --quiet --json - --out run2.h5");
+  ASSERT_EQ(quiet.exit_code, 0) << quiet.output;
+  EXPECT_EQ(JsonParser(quiet.output).parse()["out"].string(), "run2.h5");
+  // A --json FILE that cannot be written is refused before the training.
+  const CommandResult nowhere = qshape("train --steps 100000000 --json nowhere/t.json --out run3.h5");
+  EXPECT_EQ(nowhere.exit_code, 1);
+  EXPECT_NE(nowhere.output.find("--json 'nowhere/t.json': directory 'nowhere' does not exist"), npos)
+      << nowhere.output;
+  EXPECT_FALSE(fs::exists(file("run3.h5")));
+}
+
+TEST_F(CliTest, ProgressOnATerminalIsABarRedrawnInPlace) {
+  if (run_command("command -v script").exit_code != 0) GTEST_SKIP() << "no script(1) to run under a terminal";
+  const std::string command = shell_quote(QSHAPE_CLI_PATH) + " train " + kTrainSmall + " --out run.h5";
+  const CommandResult r = run_command("cd " + shell_quote(dir().string()) + " && script -qec " +
+                                      shell_quote(command) + " /dev/null");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("\r[========================] 100%  2k/2k steps  "), npos) << r.output;
+  EXPECT_NE(r.output.find("\033[K"), npos) << r.output;
+  EXPECT_EQ(r.output.find("train 100%"), npos) << r.output;  // no plain lines
+}
+
+// ---- The ETA arithmetic (progress.hpp) -------------------------------------------------------
+
+TEST(Progress, WorkRateRecoversSecondsPerStepAndPerUpdate) {
+  const double a = 2e-5, b = 3e-4;  // seconds per step, per update
+  WorkRate rate;
+  EXPECT_FALSE(rate.known());
+  EXPECT_EQ(rate.seconds({1000, 10}), 0.0);
+  for (const RunWork w : {RunWork{1000, 0}, RunWork{1000, 250}, RunWork{500, 500}}) rate.add(w, a * w.steps + b * w.updates);
+  ASSERT_TRUE(rate.known());
+  EXPECT_NEAR(rate.per_step(), a, 1e-15);
+  EXPECT_NEAR(rate.per_update(), b, 1e-15);
+  EXPECT_NEAR(rate.seconds({2000, 100}), a * 2000 + b * 100, 1e-12);
+  // Pieces all of one mix cannot tell steps from updates: one rate for both.
+  WorkRate one_mix;
+  one_mix.add({100, 25}, 1.0);
+  one_mix.add({200, 50}, 2.0);
+  EXPECT_NEAR(one_mix.per_step(), 3.0 / 375, 1e-15);
+  EXPECT_NEAR(one_mix.per_update(), 3.0 / 375, 1e-15);
+  EXPECT_NEAR(one_mix.seconds({300, 75}), 3.0, 1e-12);
+  // A fit that would make one rate negative falls back to the shared one.
+  WorkRate noisy;
+  noisy.add({1000, 0}, 2.0);
+  noisy.add({1000, 1000}, 1.0);
+  EXPECT_GE(noisy.per_step(), 0.0);
+  EXPECT_GE(noisy.per_update(), 0.0);
+  EXPECT_NEAR(noisy.seconds({2000, 1000}), 3.0, 1e-12);
+}
+
+TEST(Progress, GridSecondsLeftSharesTheWorkLeftAmongTheWorkers) {
+  WorkRate rate;
+  rate.add({1000, 0}, 1.0);  // 1 ms a step
+  rate.add({0, 100}, 1.0);   // 10 ms an update
+  const std::vector<RunWork> left = {{1000, 100}, {2000, 0}, {0, 300}};  // 2 + 2 + 3 s
+  EXPECT_NEAR(grid_seconds_left(rate, left, 0, 1), 7.0, 1e-12);
+  EXPECT_NEAR(grid_seconds_left(rate, left, 1, 2), 3.0, 1e-12);  // 1 s of it already run
+  EXPECT_NEAR(grid_seconds_left(rate, left, 1, 8), 2.0, 1e-12);  // three runs keep three workers busy
+  EXPECT_EQ(grid_seconds_left(rate, left, 10, 2), 0.0);
+  EXPECT_EQ(grid_seconds_left(rate, {}, 0, 2), 0.0);
+  EXPECT_LT(grid_seconds_left(WorkRate{}, left, 0, 2), 0.0);  // unknown
+}
+
+TEST(Progress, PlannedUpdatesAreTheUpdatesTheTrainingLoopsTake) {
+  EXPECT_EQ(planned_updates(2000, 500, 4, 1, 1), 375.0);          // the paper preset's 2000-step run above
+  EXPECT_EQ(planned_updates(131072, 16384, 8, 2, 2048), 14.0);    // ThreadCountDoesNotChangeTheRunFile
+  EXPECT_EQ(planned_updates(1000, 2000, 1, 1, 1), 0.0);           // never past learning_starts
+  DqnConfig dqn = dqn_preset("zoo");  // gradient_steps = -1: one update per step collected
+  dqn.net_arch = {8};
+  dqn.total_timesteps = 1202;
+  dqn.learning_starts = 101;
+  dqn.eval_freq = 0;
+  dqn.eval_episodes = 1;
+  EXPECT_EQ(planned_work(AlgoConfig(dqn), 1).updates, static_cast<double>(train_dqn(dqn, task_by_name("acrobot"), 1).curves.updates));
+  dqn.gradient_steps = 3;
+  dqn.train_freq = 5;
+  dqn.n_envs = 3;
+  EXPECT_EQ(planned_work(AlgoConfig(dqn), 1).updates, static_cast<double>(train_dqn(dqn, task_by_name("acrobot"), 1).curves.updates));
+  ActorCriticConfig td3 = actor_critic_preset("td3", "zoo");  // train_freq in episodes
+  td3.net_arch_actor = td3.net_arch_critic = {8};
+  td3.total_timesteps = 1000;
+  td3.learning_starts = 300;
+  td3.eval_freq = 0;
+  td3.eval_episodes = 1;
+  const double planned = planned_work(AlgoConfig(td3), 200).updates;
+  EXPECT_GT(planned, 0.0);
+  EXPECT_EQ(planned, static_cast<double>(train_actor_critic(td3, task_by_name("pendulum"), 1).curves.updates));
+}
+
+// After a resume, the ETA is the work left at the rates the runs done took,
+// whatever their number: a count of runs would call the grid nearly done.
+TEST(Progress, GridEtaAfterAResumeIsTheWorkLeft) {
+  const GridConfig grid = parse_grid_config(R"([grid]
+name = "eta"
+seeds = 2
+[[cell]]
+algo = "dqn"
+source_task = "acrobot"
+target_task = "acrobot-restricted"
+preset = "zoo"
+source_steps = 30000
+target_steps = 10000
+[[cell]]
+algo = "td3"
+source_task = "pendulum"
+target_task = "pendulum-restricted"
+preset = "rltools"
+source_steps = 20000
+target_steps = 5000
+)", "eta.toml");
+  const double a = 1e-4, b = 2e-3;  // what the finished runs took, per step and per update
+  const int jobs = 2;
+  GridEta eta(grid, RunShare{}, jobs);
+  EXPECT_LT(eta.seconds_left(0), 0.0);  // no rate yet
+  EXPECT_EQ(eta.fraction_done(), 0.0);
+  // Loaded from checkpoints: the four sources and every dqn target (the runs come in that order).
+  std::vector<RunOutcome> outcomes(grid.runs.size());
+  double done = 0, total = 0, expected = 0;
+  std::size_t left = 0;
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    const RunWork w = planned_work(grid, grid.runs[i]);
+    total += w.steps + w.updates;
+    const bool loaded = grid.runs[i].role == RunRole::Source || grid.cells[grid.runs[i].cell].algo == "dqn";
+    if (!loaded) {
+      expected += a * w.steps + b * w.updates;
+      ++left;
+      continue;
+    }
+    RunOutcome& o = outcomes[i];
+    o.status = RunOutcome::Status::Complete;
+    o.resumed = true;
+    o.curves.steps = static_cast<std::int64_t>(w.steps);
+    o.curves.updates = static_cast<std::int64_t>(w.updates);
+    o.wall_time = a * w.steps + b * w.updates;
+    done += w.steps + w.updates;
+    ExperimentProgress p;
+    p.last = &grid.runs[i];
+    p.last_outcome = &o;
+    eta.finished(p);
+  }
+  ASSERT_EQ(left, 8u);  // td3's 2 seeds x 4 methods
+  EXPECT_NEAR(eta.seconds_left(0), expected / jobs, 1e-9 * expected);
+  EXPECT_NEAR(eta.seconds_left(10), (expected - 10) / jobs, 1e-9 * expected);
+  EXPECT_NEAR(eta.fraction_done(), done / total, 1e-12);
+  EXPECT_EQ(eta.steps_done_here(), 0.0);  // loaded, not run here
+}
+
+TEST(Progress, TextOfBarsDurationsAndCounts) {
+  EXPECT_EQ(progress_bar(0.5, 10), "[=====>    ]");
+  EXPECT_EQ(progress_bar(0, 4), "[>   ]");
+  EXPECT_EQ(progress_bar(1, 4), "[====]");
+  EXPECT_EQ(progress_bar(std::nan(""), 4), "[>   ]");
+  EXPECT_EQ(format_duration(4.24), "4.2 s");
+  EXPECT_EQ(format_duration(42), "42 s");
+  EXPECT_EQ(format_duration(185), "3 min 05 s");
+  EXPECT_EQ(format_duration(7620), "2 h 07 min");
+  EXPECT_EQ(format_duration(-1), "?");
+  EXPECT_EQ(format_count(950), "950");
+  EXPECT_EQ(format_count(1234), "1.23k");
+  EXPECT_EQ(format_count(123456), "123k");
+  EXPECT_EQ(format_count(35.6e6), "35.6M");
 }
 
 }  // namespace

@@ -94,7 +94,7 @@ class ExperimentTest : public ::testing::Test {
       progress_->push_back(p);
     }, *dir_ / "ckpt"));
     write_experiment_results((*dir_ / "jobs1.h5").string(), *grid_, *outcomes_);
-    cli_ = new testing::CommandResult(run_command(cli(*dir_, "experiment tiny.toml --out jobs2.h5 --jobs 2 --quiet")));
+    cli_ = new testing::CommandResult(run_command(cli(*dir_, "experiment tiny.toml --out jobs2.h5 --jobs 2")));
   }
   // The checks of the one test that needs the grid's results.
   void check_every_run_completes();
@@ -627,7 +627,7 @@ void ExperimentTest::check_resume_in_process() {
 // 0 owns two), so this also checks that a grid over ranks, resumed with
 // another rank count than it was stopped with, writes the same file.
 void ExperimentTest::check_resume_after_kill() {
-  const std::string args = "experiment tiny.toml --out killed.h5 --jobs 1 --quiet";
+  const std::string args = "experiment tiny.toml --out killed.h5 --jobs 1";
   const std::string command = cli(*dir_, args);
   const fs::path ckpt = *dir_ / "killed.h5.runs";
   const auto r = run_command(command + " & pid=$!; "

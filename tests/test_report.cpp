@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <charconv>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -495,6 +496,63 @@ TEST_F(ReportTest, CommandDrawsTheFigure) {
                              shell_quote(file("p.png").string()) + " --with-source --x steps");
   EXPECT_EQ(p.exit_code, 0) << p.output;
   EXPECT_TRUE(fs::exists(file("p.png")));
+}
+
+// `--threshold KEY=X` with a KEY that is no cell, algorithm or family is
+// refused before any work; `--json` holds the numbers the report computes.
+TEST_F(ReportTest, CommandRefusesUnknownThresholdKeysAndWritesJson) {
+  const auto unknown = cli("report results.h5 --threshold foo=1 --threshold dqn=-90");
+  EXPECT_EQ(unknown.exit_code, 2) << unknown.output;
+  EXPECT_EQ(unknown.output.rfind("qshape: error: --threshold foo=...: unknown key 'foo' (known keys: ", 0), 0u)
+      << unknown.output;
+  EXPECT_NE(unknown.output.find(kDqn), std::string::npos) << unknown.output;  // the file's cells are keys
+  EXPECT_EQ(unknown.output.find("shaping vs scratch"), std::string::npos) << unknown.output;  // no report
+
+  const auto r = cli("report results.h5 --resamples 300 --threshold " + shell_quote(kDqn + "=-150") +
+                     " --threshold td3=-300 --json report.json");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("shaping vs scratch"), std::string::npos) << r.output;  // and the text
+  if (run_command("python3 -c 'import json'").exit_code != 0) GTEST_SKIP() << "no python3 to read the JSON";
+  ReportOptions options;
+  options.resamples = 300;
+  options.thresholds = {{kDqn, -150.0}, {"td3", -300.0}};
+  const Report report = compute_report(path(), options);
+  // Python prints what it read, numbers by repr (the shortest text that reads
+  // back, as the JSON has them); the same lines from the report in C++.
+  const auto repr = [](double x) {
+    if (!std::isfinite(x)) return std::string("None");
+    char text[32];
+    std::string s(text, std::to_chars(text, text + sizeof text, x).ptr);
+    if (s.find_first_of(".en") == std::string::npos) s += ".0";  // python's repr of an integral float
+    return s;
+  };
+  std::string expected;
+  for (const CellReport& cell : report.cells) {
+    expected += "cell " + cell.name + " " + repr(cell.threshold) + "\n";
+    for (const MethodReport& m : cell.methods)
+      expected += "method " + m.method + " " + std::to_string(m.complete) + " " + repr(m.final_return.mean) + " " +
+                  repr(m.auc.ci.low) + " " + std::to_string(m.reached) + "\n";
+    for (const Comparison& c : cell.comparisons)
+      expected += "comparison " + c.metric + " " + c.method + " " + c.baseline + " " + repr(c.difference) + "\n";
+  }
+  expected += "runs " + std::to_string(report.runs.size()) + "\n";
+  const std::string script = R"PY(
+import json, sys
+r = json.load(open(sys.argv[1]))
+assert r["command"] == "report" and r["resamples"] == 300, r
+f = lambda x: "None" if x is None else repr(float(x))
+for c in r["cells"]:
+    print("cell", c["name"], f(c["threshold"]))
+    for m in c["methods"]:
+        print("method", m["method"], m["complete"], f(m["final_return"]["mean"]), f(m["auc"]["ci"][0]), m["reached"])
+    for k in c["comparisons"]:
+        print("comparison", k["metric"], k["method"], k["baseline"], f(k["difference"]))
+print("runs", len(r["runs"]))
+)PY";
+  const auto py = run_command("python3 -c " + shell_quote(script) + " " + shell_quote(file("report.json").string()));
+  ASSERT_EQ(py.exit_code, 0) << py.output;
+  EXPECT_EQ(py.output, expected);
+  EXPECT_NE(expected.find("cell " + kDqn + " -150.0\n"), std::string::npos) << expected;
 }
 
 }  // namespace

@@ -476,7 +476,7 @@ TEST_F(ZFileTest, SampleZRefusesBadInputAndWritesNothing) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"sample-z --model missing.h5 --out z.h5", "missing.h5"},
       {"sample-z --model text.h5 --out z.h5", "text.h5"},
-      {"sample-z --model " + model + " --episodes 0 --out z.h5", "--episodes must be positive, got 0"},
+      {"sample-z --model " + model + " --episodes 0 --out z.h5", "--episodes: must be at least 1, got 0"},
       {"sample-z --model " + model + " --episodes -3 --out z.h5", "got -3"},
       {"sample-z --model " + model + " --out nodir/z.h5", "nodir"},
       {"sample-z --model " + model + " --out .", "is a directory"},
@@ -633,8 +633,8 @@ TEST_F(ZFileTest, PotentialRefusesBadInputAndWritesNothing) {
   ASSERT_EQ(qshape("sample-z --model " + model + " --episodes 1 --out z.h5").exit_code, 0);
   const std::string base = "potential --model " + model + " --z z.h5 ";
   const std::vector<std::pair<std::string, std::string>> cases = {
-      {base + "--task acrobot --out phi.h5 --grid 1", "--grid must be at least 2, got 1"},
-      {base + "--task acrobot --out phi.h5 --actions 0", "--actions must be at least 1, got 0"},
+      {base + "--task acrobot --out phi.h5 --grid 1", "--grid: must be at least 2, got 1"},
+      {base + "--task acrobot --out phi.h5 --actions 0", "--actions: must be at least 1, got 0"},
       {base + "--task nosuchtask --out phi.h5", "nosuchtask"},
       {base + "--task acrobot --out nodir/phi.h5", "nodir"},
       {"potential --model " + model + " --z missing.h5 --task acrobot --out phi.h5", "missing.h5"},

@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "conventions.hpp"
 #include "env_benchmark.hpp"
 #include "potential_benchmark.hpp"
 #include "qshape/nn_bench.hpp"
@@ -123,7 +124,7 @@ void add_bench_command(CLI::App& app) {
                                            "resets included, next to memcpy bandwidth");
   envs->add_option("--json", *json, "also write the results as JSON");
   envs->add_option("--repetitions", *repetitions, "timed repetitions per configuration (median reported)")
-      ->check(CLI::Range(1, 1000))
+      ->transform(integer_in(1, 1000))
       ->capture_default_str();
   envs->callback([json, repetitions] { run_bench_envs(*json, *repetitions); });
 
@@ -136,7 +137,7 @@ void add_bench_command(CLI::App& app) {
   auto* train = cmd->add_subcommand("train", "Updates/s of whole training loops with and without reward shaping");
   train->add_option("--json", *json, "also write the results as JSON");
   train->add_option("--repetitions", *train_repetitions, "timed runs per case and method (median reported)")
-      ->check(CLI::Range(1, 100))
+      ->transform(integer_in(1, 100))
       ->capture_default_str();
   train->callback([json, train_repetitions] { run_bench_train(*json, *train_repetitions); });
 }

@@ -5,15 +5,19 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include "commands.hpp"
+#include "conventions.hpp"
+#include "exit_codes.hpp"
 #include "mpi_world.hpp"
 #include "qshape/experiment.hpp"
 #include "qshape/experiment_checkpoint.hpp"
 #include "qshape/nn_bench.hpp"
+#include "qshape/progress.hpp"
 
 namespace qshape::cli {
 
@@ -27,22 +31,66 @@ struct ExperimentOptions {
   bool quiet = false;
 };
 
-// `rank` prefixes the line when the grid is spread over MPI ranks (>= 0).
-void print_progress(const ExperimentProgress& p, int rank) {
-  const double eta = p.done > 0 ? p.elapsed_seconds / p.done * (p.total - p.done) : 0;
-  const RunOutcome& o = *p.last_outcome;
-  std::string latest = status_name(o.status);
-  if (o.status == RunOutcome::Status::Complete && !o.curves.evals.empty()) {
-    char text[64];
-    std::snprintf(text, sizeof text, "final return %.1f", o.curves.evals.back().mean());
-    latest = text;
+// A grid's progress on stderr, after every finished run. ETA: the work
+// left (steps and updates of the runs left) at the rates the finished runs
+// took (progress.hpp, GridEta). On a terminal (and one process), a bar
+// redrawn in place, with a line of its own for each run that failed or was
+// skipped; else a line per run, prefixed by the rank when the grid is spread
+// over MPI ranks (rank >= 0).
+class GridProgress {
+ public:
+  GridProgress(const GridConfig& grid, const RunShare& share, int jobs, int rank)
+      : eta_(grid, share, jobs), rank_(rank), terminal_(rank < 0 && stderr_is_terminal()) {}
+  GridProgress(const GridProgress&) = delete;
+  GridProgress& operator=(const GridProgress&) = delete;
+  ~GridProgress() {
+    if (drawn_) std::fputc('\n', stderr);
   }
-  if (o.resumed) latest += " (from the checkpoint)";
-  if (!o.message.empty()) latest += ": " + o.message;
-  const std::string prefix = rank >= 0 ? "rank " + std::to_string(rank) + " " : "";
-  std::fprintf(stderr, "%s[%zu/%zu] %s (%.1f s): %s  |  %zu failed, elapsed %.0f s, ETA %.0f s\n", prefix.c_str(),
-               p.done, p.total, p.last->id.c_str(), o.wall_time, latest.c_str(), p.failed, p.elapsed_seconds, eta);
-}
+
+  void operator()(const ExperimentProgress& p) {
+    eta_.finished(p);
+    const double left = eta_.seconds_left(p.running_seconds);
+    const double rate = p.elapsed_seconds > 0 ? eta_.steps_done_here() / p.elapsed_seconds : 0;
+    const RunOutcome& o = *p.last_outcome;
+    const bool bad = o.status != RunOutcome::Status::Complete;
+    if (terminal_) {
+      if (bad || !o.message.empty()) std::fprintf(stderr, "\r\033[K%s\n", run_line(p).c_str());
+      std::fprintf(stderr, "\r%s %3.0f%%  %zu/%zu runs  %zu failed  %s steps/s  ETA %s\033[K",
+                   progress_bar(eta_.fraction_done(), 24).c_str(), 100 * eta_.fraction_done(), p.done, p.total,
+                   p.failed, format_count(rate).c_str(), format_duration(left).c_str());
+      drawn_ = p.done < p.total;
+      if (!drawn_) std::fputc('\n', stderr);
+    } else {
+      const std::string prefix = rank_ >= 0 ? "rank " + std::to_string(rank_) + " " : "";
+      std::fprintf(stderr, "%s%s  |  %zu failed, elapsed %s, ETA %s\n", prefix.c_str(), run_line(p).c_str(),
+                   p.failed, format_duration(p.elapsed_seconds).c_str(), format_duration(left).c_str());
+    }
+    std::fflush(stderr);
+  }
+
+ private:
+  static std::string run_line(const ExperimentProgress& p) {
+    const RunOutcome& o = *p.last_outcome;
+    std::string latest = status_name(o.status);
+    if (o.status == RunOutcome::Status::Complete && !o.curves.evals.empty()) {
+      char text[64];
+      std::snprintf(text, sizeof text, "final return %.1f", o.curves.evals.back().mean());
+      latest = text;
+    }
+    if (o.resumed) latest += " (from the checkpoint)";
+    if (!o.message.empty()) latest += ": " + o.message;
+    char head[64];
+    std::snprintf(head, sizeof head, "[%zu/%zu] ", p.done, p.total);
+    char took[32];
+    std::snprintf(took, sizeof took, " (%.1f s): ", o.wall_time);
+    return head + p.last->id + took + latest;
+  }
+
+  GridEta eta_;
+  int rank_;
+  bool terminal_;
+  bool drawn_ = false;
+};
 
 // The sum over the ranks of the host steal time of each rank's machine,
 // counted once per machine (ranks on one machine share its /proc/stat); -1
@@ -80,13 +128,15 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
   if (root) check_output_path("--out", o.out);  // before hours of work, not after
   const std::filesystem::path checkpoints =
       o.checkpoints.empty() ? default_checkpoint_dir(o.out) : std::filesystem::path(o.checkpoints);
-  if (root)
+  if (root && !o.quiet)
     std::fprintf(stderr, "qshape experiment: grid '%s', %zu cells, %zu seeds, %zu runs, %d jobs x %d ranks; "
                  "checkpoints in %s\n", grid.name.c_str(), grid.cells.size(), grid.seeds.size(), grid.runs.size(),
                  o.jobs, world.size(), checkpoints.c_str());
   const int rank = distributed ? world.rank() : -1;
+  std::optional<GridProgress> shown;
+  if (!o.quiet) shown.emplace(grid, RunShare{world.rank(), world.size()}, o.jobs, rank);
   const ExperimentProgressFn progress =
-      o.quiet ? ExperimentProgressFn{} : [rank](const ExperimentProgress& p) { print_progress(p, rank); };
+      o.quiet ? ExperimentProgressFn{} : [&shown](const ExperimentProgress& p) { (*shown)(p); };
 
   // The machine's own limit, sampled all through the grid (shared machines
   // drift): `jobs` single-thread GEMMs at once as it starts and as it ends
@@ -114,6 +164,7 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
       for (std::size_t i = 0; i < grid.runs.size(); ++i) outcomes[i].resumed = outcomes[i].resumed && resumed[i];
     }
   }
+  shown.reset();  // ends the bar's line
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double cpu_end = process_cpu_seconds(), steal_end = host_steal_seconds();
   gemm.add_all(concurrent_gemm_gflops(o.jobs));
@@ -135,10 +186,11 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
       bad += outcome.status != RunOutcome::Status::Complete;
       resumed += outcome.resumed;
     }
-    std::printf("%s: %zu runs in %.1f s with %d jobs x %d ranks (%zu from checkpoints), %zu complete, %zu failed or "
-                "skipped; single-thread GEMM %.1f GFLOP/s per job (%zu samples)\n",
-                o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed, outcomes.size() - bad, bad,
-                timing.gemm_gflops, samples.size());
+    if (!o.quiet)
+      std::printf("%s: %zu runs in %.1f s with %d jobs x %d ranks (%zu from checkpoints), %zu complete, %zu failed "
+                  "or skipped; single-thread GEMM %.1f GFLOP/s per job (%zu samples)\n",
+                  o.out.c_str(), outcomes.size(), wall, o.jobs, world.size(), resumed, outcomes.size() - bad, bad,
+                  timing.gemm_gflops, samples.size());
     // results.h5 now holds everything the checkpoints held; they are kept
     // only while some run is still to be done (running the grid again redoes those).
     if (bad == 0) remove_run_checkpoints(checkpoints);
@@ -147,7 +199,8 @@ void run_on(const ExperimentOptions& o, const MpiWorld& world) {
         std::fprintf(stderr, "  %s %s: %s\n", grid.runs[i].id.c_str(), status_name(outcomes[i].status).c_str(),
                      outcomes[i].message.c_str());
   }
-  if (world.sum(static_cast<double>(bad)) > 0) throw ExitCode{2};  // every rank exits as rank 0 does
+  // Every rank exits as rank 0 does.
+  if (world.sum(static_cast<double>(bad)) > 0) throw ExitCode{exit_code::kRunsFailed};
 }
 
 void run(const ExperimentOptions& o) {
@@ -174,12 +227,12 @@ void add_experiment_command(CLI::App& app) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--out", o->out, "results file to write")->required();
   cmd->add_option("--jobs", o->jobs, "runs in parallel (each single-threaded; results do not depend on it)")
-      ->check(CLI::Range(1, 1024))
+      ->transform(integer_in(1, 1024))
       ->capture_default_str();
   cmd->add_option("--checkpoints", o->checkpoints,
                   "directory where each finished run is saved at once; a stopped grid run again with it resumes "
                   "(default: <out>.runs, removed once every run is complete)");
-  cmd->add_flag("--quiet", o->quiet, "no progress lines");
+  cmd->add_flag("--quiet", o->quiet, "print nothing but errors (failed runs are listed)");
   cmd->callback([o] { run(*o); });
 }
 

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "conventions.hpp"
 #include "qshape/actor_critic.hpp"
 #include "qshape/hdf5_io.hpp"
 #include "qshape/pendulum.hpp"
@@ -70,8 +71,6 @@ std::vector<double> grid_torques(const Task& target, std::size_t m) {
 }
 
 void run_potential(const PotentialOptions& o) {
-  if (o.grid < 2) throw std::invalid_argument("--grid must be at least 2, got " + std::to_string(o.grid));
-  if (o.actions < 1) throw std::invalid_argument("--actions must be at least 1, got " + std::to_string(o.actions));
   check_output_path("--out", o.out);
   const Task target = find_task(o.task, read_user_tasks(o.task_files));
   SourceModel source = SourceModel::load(o.model);
@@ -196,11 +195,15 @@ void add_potential_command(CLI::App& app) {
   auto o = std::make_shared<PotentialOptions>();
   cmd->add_option("--model", o->model, "source run file written by qshape train")->required();
   cmd->add_option("--z", o->z, "Z file written by qshape sample-z from that model")->required();
-  cmd->add_option("--task", o->task, "target task (its family must be the source's)")->required();
+  cmd->add_option("--task", o->task, "target task (its family must be the source's): " + joined(task_names()) + ", or one of a --tasks file")->required();
   cmd->add_option("--tasks", o->task_files, "TOML file of user-defined tasks (repeatable)")->check(CLI::ExistingFile);
   cmd->add_option("--out", o->out, "potential file to write")->required();
-  cmd->add_option("--grid", o->grid, "grid points per state axis (N x N states)")->capture_default_str();
+  // Bounded so that the N^2 M queries are counted without overflow.
+  cmd->add_option("--grid", o->grid, "grid points per state axis (N x N states)")
+      ->transform(integer_in(2, 1 << 16))
+      ->capture_default_str();
   cmd->add_option("--actions", o->actions, "torques spanning the target action space (actor-critic sources)")
+      ->transform(integer_in(1, 1 << 16))
       ->capture_default_str();
   cmd->callback([o] { run_potential(*o); });
 }

@@ -1,13 +1,20 @@
 // qshape report results.h5 [--png FIGURE.png] [--csv DIR] [--threshold-<algo|family> X] [--threshold KEY=X]
+//               [--json FILE]
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include "commands.hpp"
+#include "conventions.hpp"
+#include "json.hpp"
+#include "qshape/hdf5_io.hpp"
 #include "qshape/nn_bench.hpp"
 #include "qshape/report.hpp"
+#include "qshape/task.hpp"
 
 #ifndef QSHAPE_TOOLS_DIR
 #error "QSHAPE_TOOLS_DIR (the tools/ directory holding plot_results.py) must be defined"
@@ -26,7 +33,33 @@ struct ReportCommandOptions {
   std::size_t resamples = 10000;
   std::uint64_t seed = 0;
   bool compute = false;
+  std::string json;  // --json FILE ("-": stdout)
 };
+
+// The task families ("acrobot", "pendulum"), from the built-in tasks.
+std::vector<std::string> family_names() {
+  std::vector<std::string> families;
+  for (const auto& name : task_names()) {
+    const std::string family = task_by_name(name).family_name();
+    if (std::find(families.begin(), families.end(), family) == families.end()) families.push_back(family);
+  }
+  return families;
+}
+
+// What a --threshold KEY may name: an algorithm, a task family, or a cell of
+// the results file (its /summary groups; none if the file cannot be read,
+// which compute_report then reports).
+std::vector<std::string> threshold_keys(const std::string& results) {
+  std::vector<std::string> keys = algo_names();
+  for (const auto& family : family_names()) keys.push_back(family);
+  try {
+    const auto root = h5::File::open(results).root();
+    if (root.is_group("summary"))
+      for (const auto& cell : root.open_group("summary").children()) keys.push_back(cell);
+  } catch (const std::exception&) {
+  }
+  return keys;
+}
 
 std::string quote(const std::string& text) {
   std::string quoted = "'";
@@ -59,6 +92,95 @@ void draw_figure(const std::string& results, const std::string& png) {
     throw std::runtime_error("--png: " + script + " failed (exit " + std::to_string(code) + ") drawing " + png);
 }
 
+void write_estimate(JsonWriter& j, const std::string& name, const Estimate& e) {
+  j.key(name).begin_object().field("n", e.n).field("mean", e.mean).field("std", e.std);
+  j.key("ci").begin_array().value(e.ci.low).value(e.ci.high).end_array().end_object();
+}
+
+void write_method(JsonWriter& j, const MethodReport& m) {
+  j.begin_object().field("method", m.method).field("task", m.task).field("runs", m.runs).field("complete", m.complete);
+  write_estimate(j, "final_return", m.final_return);
+  write_estimate(j, "auc", m.auc);
+  j.field("reached", m.reached)
+      .field("median_steps_to_threshold", m.median_steps)
+      .field("auc_from_step", m.auc_from_step)
+      .field("auc_to_step", m.auc_to_step)
+      .end_object();
+}
+
+// The report as JSON (schema: docs/cli.md, "report --json"); NaN is null.
+void write_json(std::ostream& out, const Report& report, const ComputeReport* compute) {
+  JsonWriter j(out);
+  j.begin_object()
+      .field("command", "report")
+      .field("results", report.path)
+      .field("grid_name", report.grid_name)
+      .field("window", report.window)
+      .field("resamples", report.resamples)
+      .field("confidence", report.confidence);
+  j.key("cells").begin_array();
+  for (const CellReport& cell : report.cells) {
+    j.begin_object()
+        .field("name", cell.name)
+        .field("algo", cell.algo)
+        .field("source_task", cell.source_task)
+        .field("target_task", cell.target_task)
+        .field("threshold", cell.threshold);
+    j.key("source");
+    if (cell.source)
+      write_method(j, *cell.source);
+    else
+      j.null();
+    j.key("methods").begin_array();
+    for (const MethodReport& m : cell.methods) write_method(j, m);
+    j.end_array();
+    j.key("comparisons").begin_array();
+    for (const Comparison& c : cell.comparisons) {
+      j.begin_object()
+          .field("metric", c.metric)
+          .field("method", c.method)
+          .field("baseline", c.baseline)
+          .field("n_method", c.n_method)
+          .field("n_baseline", c.n_baseline)
+          .field("mean_method", c.mean_method)
+          .field("mean_baseline", c.mean_baseline)
+          .field("difference", c.difference);
+      j.key("ci").begin_array().value(c.ci.low).value(c.ci.high).end_array();
+      j.field("probability_of_improvement", c.probability_of_improvement).end_object();
+    }
+    j.end_array().end_object();
+  }
+  j.end_array();
+  j.key("runs").begin_array();
+  for (const ReportRun& r : report.runs)
+    j.begin_object()
+        .field("index", r.index)
+        .field("run_id", r.run_id)
+        .field("cell", r.cell)
+        .field("method", r.method)
+        .field("role", r.role)
+        .field("task", r.task)
+        .field("status", r.status)
+        .field("seed", r.seed)
+        .field("final_return", r.final_return)
+        .field("auc", r.auc)
+        .field("steps_to_threshold", r.steps_to_threshold)
+        .end_object();
+  j.end_array();
+  if (compute) {
+    j.key("compute")
+        .begin_object()
+        .field("updates", compute->updates)
+        .field("update_flops", compute->update_flops)
+        .field("gemm_gflops", compute->gemm_gflops)
+        .field("jobs", compute->jobs)
+        .field("wall_time", compute->wall_time)
+        .field("limit_seconds", compute->limit_seconds())
+        .end_object();
+  }
+  j.end_object().finish();
+}
+
 void run(const ReportCommandOptions& o) {
   ReportOptions options;
   options.resamples = o.resamples;
@@ -67,20 +189,33 @@ void run(const ReportCommandOptions& o) {
   for (const std::string& entry : o.thresholds) {
     const auto eq = entry.find('=');
     if (eq == std::string::npos || eq == 0)
-      throw std::invalid_argument("--threshold '" + entry + "': expected KEY=VALUE (KEY a cell, algo or family)");
+      throw UsageError("--threshold '" + entry + "': expected KEY=VALUE (KEY a cell, algo or family)");
     try {
       std::size_t used = 0;
       const double value = std::stod(entry.substr(eq + 1), &used);
       if (used != entry.size() - eq - 1) throw std::invalid_argument("trailing text");
       options.thresholds[entry.substr(0, eq)] = value;
     } catch (const std::exception&) {
-      throw std::invalid_argument("--threshold '" + entry + "': '" + entry.substr(eq + 1) + "' is not a number");
+      throw UsageError("--threshold '" + entry + "': '" + entry.substr(eq + 1) + "' is not a number");
     }
   }
+  if (!o.thresholds.empty()) {
+    const auto keys = threshold_keys(o.results);
+    for (const auto& [key, value] : options.thresholds)
+      if (std::find(keys.begin(), keys.end(), key) == keys.end())
+        throw UsageError("--threshold " + key + "=...: " + unknown_name("key", key, keys) + "; a key is a cell, an "
+                         "algorithm or a task family");
+  }
+  JsonOutput json(o.json);
   const Report report = compute_report(o.results, options);
-  print_report(std::cout, report);
-  if (o.compute) print_compute_report(std::cout, compute_flop_limit(o.results, gemm_gflops_now()));
-  std::cout.flush();
+  std::optional<ComputeReport> compute;
+  if (o.compute) compute = compute_flop_limit(o.results, gemm_gflops_now());
+  if (!json.to_stdout()) {
+    print_report(std::cout, report);
+    if (compute) print_compute_report(std::cout, *compute);
+    std::cout.flush();
+  }
+  if (json.active()) write_json(json.stream(), report, compute ? &*compute : nullptr);
   if (!o.csv.empty()) {
     write_report_csv(o.csv, report);
     std::cerr << "wrote " << o.csv << "/{runs,summary,comparisons}.csv\n";
@@ -97,19 +232,25 @@ void add_report_command(CLI::App& app) {
   cmd->add_option("results", o->results, "results file written by qshape experiment")->required();
   cmd->add_option("--png", o->png, "also draw the figure (tools/plot_results.py, needs python3-h5py, matplotlib)");
   cmd->add_option("--csv", o->csv, "also write DIR/runs.csv, DIR/summary.csv, DIR/comparisons.csv");
-  for (const char* key : {"dqn", "td3", "ddpg", "acrobot", "pendulum"}) {
-    const std::string name = key;
-    const bool algo = name == "dqn" || name == "td3" || name == "ddpg";
+  const auto algos = algo_names();
+  std::vector<std::string> shortcut_keys = algos;
+  for (const auto& family : family_names()) shortcut_keys.push_back(family);
+  for (const std::string& name : shortcut_keys) {
+    const bool algo = std::find(algos.begin(), algos.end(), name) != algos.end();
     cmd->add_option_function<double>(
         "--threshold-" + name, [o, name](double value) { o->shortcuts[name] = value; },
         std::string("threshold of the cells ") + (algo ? "of algorithm " : "whose target is ") + name +
             " (default: acrobot -100, pendulum -200)");
   }
-  cmd->add_option("--threshold", o->thresholds, "KEY=X: threshold of a cell (by name), algo or family; repeatable")
+  cmd->add_option("--threshold", o->thresholds, "KEY=X: threshold of a cell (by name), an algorithm (" + joined(algos) +
+                  ") or a task family (" + joined(family_names()) + "); repeatable")
       ->allow_extra_args(false);
-  cmd->add_option("--resamples", o->resamples, "bootstrap resamples per CI")->check(CLI::Range(1, 10000000))
+  cmd->add_option("--resamples", o->resamples, "bootstrap resamples per CI")
+      ->transform(integer_in(1, 10'000'000))
       ->capture_default_str();
-  cmd->add_option("--seed", o->seed, "bootstrap seed")->capture_default_str();
+  cmd->add_option("--seed", o->seed, "bootstrap seed")->transform(integer_in(0, kUint64Max))->capture_default_str();
+  cmd->add_option("--json", o->json, "also write the report as JSON to FILE ('-': stdout, in place of the text; "
+                                     "schema: docs/cli.md)");
   cmd->add_flag("--compute", o->compute,
                 "also measure a GEMM now and compare the grid's wall time with its FLOP limit (about 1 s)");
   cmd->callback([o] { run(*o); });

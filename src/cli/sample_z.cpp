@@ -10,6 +10,7 @@
 #include <string>
 
 #include "commands.hpp"
+#include "conventions.hpp"
 #include "qshape/source_model.hpp"
 #include "qshape/z_file.hpp"
 
@@ -26,7 +27,6 @@ struct SampleZOptions {
 };
 
 void run_sample_z(const SampleZOptions& o) {
-  if (o.episodes <= 0) throw std::invalid_argument("--episodes must be positive, got " + std::to_string(o.episodes));
   check_output_path("--out", o.out);
   const SourceModel source = SourceModel::load(o.model);
   ZRollout rollout;
@@ -45,10 +45,13 @@ void add_sample_z_command(CLI::App& app) {
                                              "trajectories) to a Z file (HDF5)");
   auto o = std::make_shared<SampleZOptions>();
   cmd->add_option("--model", o->model, "source run file written by qshape train")->required();
-  // Range-checked in run_sample_z, so that the message names the value.
-  cmd->add_option("--episodes", o->episodes, "source episodes, run as one batch")->capture_default_str();
+  cmd->add_option("--episodes", o->episodes, "source episodes, run as one batch")
+      ->transform(integer_in(1, kInt64Max))
+      ->capture_default_str();
   cmd->add_option("--out", o->out, "Z file to write")->required();
-  cmd->add_option("--seed", o->seed, "seed of the environment batch and of the policy noise")->capture_default_str();
+  cmd->add_option("--seed", o->seed, "seed of the environment batch and of the policy noise")
+      ->transform(integer_in(0, kUint64Max))
+      ->capture_default_str();
   cmd->add_option("--policy", o->policy,
                   "greedy, epsilon:<eps> (dqn sources) or gaussian:<std in the actor's scaled space> (td3/ddpg)")
       ->capture_default_str();

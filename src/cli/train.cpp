@@ -1,16 +1,20 @@
 // qshape train --task T --algo dqn|td3|ddpg --preset P --seed S --steps N --out run.h5
-//              [--method M --source SOURCE.h5 --z Z.h5]
-// qshape eval run.h5 --episodes K
+//              [--method M --source SOURCE.h5 --z Z.h5] [--json FILE]
+// qshape eval run.h5 --episodes K [--json FILE]
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
-#include <limits>
 #include <optional>
 
 #include "commands.hpp"
+#include "conventions.hpp"
+#include "json.hpp"
 #include "qshape/actor_critic.hpp"
 #include "qshape/dqn.hpp"
+#include "qshape/pendulum.hpp"
+#include "qshape/progress.hpp"
 #include "qshape/run_file.hpp"
 #include "qshape/settings.hpp"
 #include "qshape/task.hpp"
@@ -36,15 +40,60 @@ struct TrainOptions {
   std::vector<std::string> overrides;
   bool save_replay = false;
   bool quiet = false;
+  std::string json;  // --json FILE ("-": stdout)
 };
 
-void print_progress(const Progress& p) {
-  const double rate = p.elapsed_seconds > 0 ? p.steps / p.elapsed_seconds : 0;
-  const double eta = rate > 0 ? (p.total_steps - p.steps) / rate : 0;
-  std::fprintf(stderr, "steps %lld/%lld  episodes %lld  mean return (last 100) %.1f  %.0f steps/s  ETA %.0f s\n",
-               static_cast<long long>(p.steps), static_cast<long long>(p.total_steps),
-               static_cast<long long>(p.episodes), p.recent_mean_return, rate, eta);
-}
+// Progress of a training run on stderr: on a terminal a bar redrawn in
+// place, else a line at every tenth of the steps (and at least once a
+// minute). The ETA is the work left (steps and updates) at the rates the
+// work so far went: steps before learning_starts are quick, updates are not.
+class TrainProgress {
+ public:
+  TrainProgress(std::int64_t total_steps, double total_updates)
+      : total_steps_(total_steps), total_updates_(total_updates), terminal_(stderr_is_terminal()) {}
+  TrainProgress(const TrainProgress&) = delete;
+  TrainProgress& operator=(const TrainProgress&) = delete;
+  ~TrainProgress() {
+    if (drawn_) std::fputc('\n', stderr);  // an error message then starts a line of its own
+  }
+
+  void operator()(const Progress& p) {
+    if (ended_) return;
+    rate_.add({static_cast<double>(p.steps - last_.steps), static_cast<double>(p.updates - last_.updates)},
+              p.elapsed_seconds - last_.elapsed_seconds);
+    last_ = p;
+    const double fraction = total_steps_ > 0 ? static_cast<double>(p.steps) / static_cast<double>(total_steps_) : 1;
+    ended_ = p.steps >= total_steps_;
+    const RunWork left{static_cast<double>(total_steps_ - p.steps),
+                       std::max(0.0, total_updates_ - static_cast<double>(p.updates))};
+    const double eta = ended_ ? 0 : rate_.known() ? rate_.seconds(left) : -1;
+    const double steps_per_second = p.elapsed_seconds > 0 ? static_cast<double>(p.steps) / p.elapsed_seconds : 0;
+    char text[256];
+    std::snprintf(text, sizeof text, "%3.0f%%  %s/%s steps  %lld episodes  mean return (last 100) %.1f  %s steps/s  %s %s",
+                  100 * fraction, format_count(static_cast<double>(p.steps)).c_str(),
+                  format_count(static_cast<double>(total_steps_)).c_str(), static_cast<long long>(p.episodes),
+                  p.recent_mean_return, format_count(steps_per_second).c_str(), ended_ ? "took" : "ETA",
+                  format_duration(ended_ ? p.elapsed_seconds : eta).c_str());
+    if (terminal_) {
+      std::fprintf(stderr, "\r%s %s\033[K%s", progress_bar(fraction, 24).c_str(), text, ended_ ? "\n" : "");
+      drawn_ = !ended_;
+    } else if (ended_ || fraction >= next_line_ || p.elapsed_seconds - last_line_ >= 60) {
+      std::fprintf(stderr, "train %s\n", text);
+      next_line_ = std::floor(fraction * 10 + 1) / 10;
+      last_line_ = p.elapsed_seconds;
+    }
+    std::fflush(stderr);
+  }
+
+ private:
+  std::int64_t total_steps_;
+  double total_updates_;
+  bool terminal_;
+  bool drawn_ = false, ended_ = false;
+  Progress last_{0, 0, 0, 0, 0, 0};
+  WorkRate rate_;
+  double next_line_ = 0.1, last_line_ = 0;
+};
 
 // The preset, then the --config file, then the --set overrides, then --steps.
 template <class Config>
@@ -56,6 +105,7 @@ Config configure(Config config, const TrainOptions& o) {
 }
 
 void print_start(const TrainOptions& o, const Task& task, std::int64_t total_timesteps) {
+  if (o.quiet) return;
   std::fprintf(stderr, "qshape train: %s on %s, method %s, preset %s, seed %llu, %lld steps\n", o.algo.c_str(),
                task.name.c_str(), o.method.c_str(), o.preset.c_str(), static_cast<unsigned long long>(o.seed),
                static_cast<long long>(total_timesteps));
@@ -81,23 +131,64 @@ RunInfo run_info(const TrainOptions& o, const Task& task, const Transfer& transf
           method_uses_shaping(o.method) ? o.z : std::string()};
 }
 
-void print_summary(const std::string& out, const TrainCurves& curves) {
-  const auto final_eval = return_stats(curves.evals.back().returns);
-  std::printf("%s: %lld steps, %zu episodes, %.1f s (%.0f steps/s); final greedy return %.2f +- %.2f over %zu episodes\n",
-              out.c_str(), static_cast<long long>(curves.steps), curves.episodes.size(), curves.wall_time,
-              curves.steps / curves.wall_time, final_eval.mean, final_eval.std, curves.evals.back().returns.size());
+// The summary line (unless --quiet or --json -) and the JSON (schema: docs/cli.md).
+void print_summary(const TrainOptions& o, const Task& task, const TrainCurves& curves, JsonOutput& json) {
+  const auto& final_eval = curves.evals.back();
+  const auto stats = return_stats(final_eval.returns);
+  const double rate = curves.wall_time > 0 ? curves.steps / curves.wall_time : 0;
+  if (!o.quiet && !json.to_stdout())
+    std::printf("%s: %lld steps, %zu episodes, %.1f s (%.0f steps/s); final greedy return %.2f +- %.2f over %zu "
+                "episodes\n",
+                o.out.c_str(), static_cast<long long>(curves.steps), curves.episodes.size(), curves.wall_time, rate,
+                stats.mean, stats.std, final_eval.returns.size());
+  if (!json.active()) return;
+  JsonWriter j(json.stream());
+  j.begin_object()
+      .field("command", "train")
+      .field("out", o.out)
+      .field("task", task.name)
+      .field("algo", o.algo)
+      .field("method", o.method)
+      .field("preset", o.preset)
+      .field("seed", o.seed)
+      .field("steps", curves.steps)
+      .field("updates", curves.updates)
+      .field("episodes", curves.episodes.size())
+      .field("wall_time", curves.wall_time)
+      .field("steps_per_second", rate);
+  j.key("final_eval")
+      .begin_object()
+      .field("step", final_eval.step)
+      .field("episodes", final_eval.returns.size())
+      .field("mean", stats.mean)
+      .field("std", stats.std)
+      .field("min", stats.min)
+      .field("max", stats.max)
+      .end_object();
+  j.key("evals").begin_array();
+  for (const auto& e : curves.evals) j.begin_object().field("step", e.step).field("mean", e.mean()).end_object();
+  j.end_array().end_object().finish();
+}
+
+// Progress lines or bar unless --quiet; `bar` lives as long as the training.
+ProgressFn progress_of(const TrainOptions& o, std::optional<TrainProgress>& bar) {
+  if (o.quiet) return {};
+  return [&bar](const Progress& p) { (*bar)(p); };
 }
 
 void train_dqn_run(const TrainOptions& o, const Task& task) {
   const DqnConfig config = configure(dqn_preset(o.preset), o);
   Transfer transfer = prepare_transfer(o, task, target_learner(config));
+  JsonOutput json(o.json);
   print_start(o, task, config.total_timesteps);
-  const DqnRun run =
-      train_dqn(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress}, &transfer);
+  std::optional<TrainProgress> bar;
+  bar.emplace(config.total_timesteps, planned_work(AlgoConfig(config), 1).updates);
+  const DqnRun run = train_dqn(config, task, o.seed, progress_of(o, bar), &transfer);
+  bar.reset();
   const RunInfo info = run_info(o, task, transfer, DqnConfig::schema().to_toml(config));
   write_run_file(o.out, info, task, run.curves, {{"q_network", &run.agent->q_network()}},
                  o.save_replay ? run.buffer.get() : nullptr);
-  print_summary(o.out, run.curves);
+  print_summary(o, task, run.curves, json);
 }
 
 // The run file stores /model/actor and /model/critic_<i> (i < num_critics).
@@ -106,27 +197,37 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   if (config.algo != o.algo)
     throw std::invalid_argument("setting algo = \"" + config.algo + "\" contradicts --algo " + o.algo);
   Transfer transfer = prepare_transfer(o, task, target_learner(config));
+  JsonOutput json(o.json);
   print_start(o, task, config.total_timesteps);
-  const ActorCriticRun run =
-      train_actor_critic(config, task, o.seed, o.quiet ? ProgressFn{} : ProgressFn{print_progress}, &transfer);
+  std::optional<TrainProgress> bar;
+  bar.emplace(config.total_timesteps, planned_work(AlgoConfig(config), PendulumParams{}.time_limit).updates);
+  const ActorCriticRun run = train_actor_critic(config, task, o.seed, progress_of(o, bar), &transfer);
+  bar.reset();
   const RunInfo info = run_info(o, task, transfer, ActorCriticConfig::schema().to_toml(config));
   std::vector<std::string> names{"actor"};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
   std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) networks.push_back({names[i + 1], &run.agent->critic(i)});
   write_run_file(o.out, info, task, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr);
-  print_summary(o.out, run.curves);
+  print_summary(o, task, run.curves, json);
 }
 
+// Names on the command line that the registries do not know are usage
+// errors; the task's list includes the --tasks files' tasks.
 void run_train(const TrainOptions& o) {
-  const Task task = find_task(o.task, read_user_tasks(o.task_files));
+  const std::vector<Task> user_tasks = read_user_tasks(o.task_files);
+  std::vector<std::string> tasks = task_names();
+  for (const auto& t : user_tasks) tasks.push_back(t.name);
+  if (std::find(tasks.begin(), tasks.end(), o.task) == tasks.end()) throw UsageError(unknown_name("task", o.task, tasks));
+  const auto presets = preset_names(o.algo);
+  if (std::find(presets.begin(), presets.end(), o.preset) == presets.end())
+    throw UsageError(unknown_name(o.algo + " preset", o.preset, presets));
+  const Task task = find_task(o.task, user_tasks);
   check_output_path("--out", o.out);
   if (o.algo == "dqn")
     train_dqn_run(o, task);
-  else if (o.algo == "td3" || o.algo == "ddpg")
-    train_actor_critic_run(o, task);
   else
-    throw std::invalid_argument("unknown algo '" + o.algo + "'; known algos: dqn, td3, ddpg");
+    train_actor_critic_run(o, task);  // td3 or ddpg: --algo is checked against algo_names()
 }
 
 // The algo attribute of a run file ("" if it has none; load_run_model then
@@ -136,21 +237,27 @@ std::string run_file_algo(const std::string& path) {
   return root.has_attr("algo") ? root.attr_string("algo") : std::string();
 }
 
-// A positive int64 (CLI::PositiveNumber would print its range as doubles).
-const CLI::Range kPositive(std::int64_t{1}, std::numeric_limits<std::int64_t>::max());
-
 }  // namespace
 
 void add_train_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("train", "Train an agent on a task and write a run file (HDF5)");
   auto o = std::make_shared<TrainOptions>();
-  cmd->add_option("--task", o->task, "task name")->capture_default_str();
-  cmd->add_option("--algo", o->algo, "algorithm: dqn, td3 or ddpg")->capture_default_str();
-  cmd->add_option("--preset", o->preset, "settings preset (data/presets/<algo>/<preset>.toml)")->capture_default_str();
-  cmd->add_option("--seed", o->seed, "seed of the run")->capture_default_str();
-  cmd->add_option("--steps", o->steps, "environment steps (overrides total_timesteps)")->check(kPositive);
+  cmd->add_option("--task", o->task, "task: " + joined(task_names()) + ", or one of a --tasks file")
+      ->capture_default_str();
+  cmd->add_option("--algo", o->algo, "algorithm: " + joined(algo_names()))
+      ->check(one_of("algo", algo_names()))
+      ->capture_default_str();
+  cmd->add_option("--preset", o->preset, "settings preset (data/presets/<algo>/<preset>.toml): " + presets_by_algo())
+      ->capture_default_str();
+  cmd->add_option("--seed", o->seed, "seed of the run, 0 to 2^64 - 1")
+      ->transform(integer_in(0, kUint64Max))
+      ->capture_default_str();
+  cmd->add_option("--steps", o->steps, "environment steps, e.g. 100000, 100k or 1e5 (overrides total_timesteps)")
+      ->transform(integer_in(1, kInt64Max));
   cmd->add_option("--out", o->out, "run file to write")->required();
-  cmd->add_option("--method", o->method, "scratch, direct, shaping or direct+shaping")->capture_default_str();
+  cmd->add_option("--method", o->method, "transfer method: " + joined(method_names()))
+      ->check(one_of("method", method_names()))
+      ->capture_default_str();
   cmd->add_option("--source", o->source, "source run file (methods direct, shaping, direct+shaping)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--z", o->z, "Z file sampled from the source (qshape sample-z; shaping methods)")
@@ -160,7 +267,9 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--config", o->config_file, "TOML file of settings applied over the preset")->check(CLI::ExistingFile);
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
   cmd->add_flag("--save-replay", o->save_replay, "store the replay buffer in the run file");
-  cmd->add_flag("--quiet", o->quiet, "no progress lines");
+  cmd->add_flag("--quiet", o->quiet, "print nothing but errors");
+  cmd->add_option("--json", o->json, "also write the outcome as JSON to FILE ('-': stdout, in place of the summary "
+                                     "line; schema: docs/cli.md)");
   cmd->callback([o] { run_train(*o); });
 }
 
@@ -169,10 +278,18 @@ void add_eval_command(CLI::App& app) {
   auto path = std::make_shared<std::string>();
   auto episodes = std::make_shared<std::int64_t>(100);
   auto seed = std::make_shared<std::uint64_t>(1'000'003);
+  auto json_path = std::make_shared<std::string>();
   cmd->add_option("run", *path, "run file written by qshape train")->required();
-  cmd->add_option("--episodes", *episodes, "episodes, run as one batch")->check(kPositive)->capture_default_str();
-  cmd->add_option("--seed", *seed, "seed of the evaluation batch")->capture_default_str();
+  cmd->add_option("--episodes", *episodes, "episodes, run as one batch")
+      ->transform(integer_in(1, kInt64Max))
+      ->capture_default_str();
+  cmd->add_option("--seed", *seed, "seed of the evaluation batch")
+      ->transform(integer_in(0, kUint64Max))
+      ->capture_default_str();
+  cmd->add_option("--json", *json_path, "also write the outcome as JSON to FILE ('-': stdout, in place of the text "
+                                        "line; schema: docs/cli.md)");
   cmd->callback([=] {
+    JsonOutput json(*json_path);
     // DQN runs act greedily with /model/q_network, actor-critic runs with
     // /model/actor (no exploration noise).
     const bool actor_critic = run_file_algo(*path) == "td3" || run_file_algo(*path) == "ddpg";
@@ -181,10 +298,28 @@ void add_eval_command(CLI::App& app) {
     const auto returns = actor_critic ? evaluate_actor(model.net, task, *episodes, *seed)
                                       : evaluate_dqn(model.net, task, *episodes, *seed);
     const auto s = return_stats(returns);
-    std::printf("%s (%s on %s, seed %llu): %lld greedy episodes: mean %.2f std %.2f min %.2f max %.2f\n",
-                path->c_str(), model.info.algo.c_str(), task.name.c_str(),
-                static_cast<unsigned long long>(model.info.seed), static_cast<long long>(*episodes), s.mean, s.std,
-                s.min, s.max);
+    if (!json.to_stdout())
+      std::printf("%s (%s on %s, seed %llu): %lld greedy episodes: mean %.2f std %.2f min %.2f max %.2f\n",
+                  path->c_str(), model.info.algo.c_str(), task.name.c_str(),
+                  static_cast<unsigned long long>(model.info.seed), static_cast<long long>(*episodes), s.mean, s.std,
+                  s.min, s.max);
+    if (!json.active()) return;
+    JsonWriter j(json.stream());
+    j.begin_object()
+        .field("command", "eval")
+        .field("run", *path)
+        .field("algo", model.info.algo)
+        .field("task", task.name)
+        .field("run_seed", model.info.seed)
+        .field("seed", *seed)
+        .field("episodes", *episodes)
+        .field("mean", s.mean)
+        .field("std", s.std)
+        .field("min", s.min)
+        .field("max", s.max)
+        .field("returns", returns)
+        .end_object()
+        .finish();
   });
 }
 
