@@ -887,16 +887,13 @@ TEST(Progress, WorkRateRecoversSecondsPerStepAndPerUpdate) {
 }
 
 TEST(Progress, GridSecondsLeftSharesTheWorkLeftAmongTheWorkers) {
-  WorkRate rate;
-  rate.add({1000, 0}, 1.0);  // 1 ms a step
-  rate.add({0, 100}, 1.0);   // 10 ms an update
-  const std::vector<RunWork> left = {{1000, 100}, {2000, 0}, {0, 300}};  // 2 + 2 + 3 s
-  EXPECT_NEAR(grid_seconds_left(rate, left, 0, 1), 7.0, 1e-12);
-  EXPECT_NEAR(grid_seconds_left(rate, left, 1, 2), 3.0, 1e-12);  // 1 s of it already run
-  EXPECT_NEAR(grid_seconds_left(rate, left, 1, 8), 2.0, 1e-12);  // three runs keep three workers busy
-  EXPECT_EQ(grid_seconds_left(rate, left, 10, 2), 0.0);
-  EXPECT_EQ(grid_seconds_left(rate, {}, 0, 2), 0.0);
-  EXPECT_LT(grid_seconds_left(WorkRate{}, left, 0, 2), 0.0);  // unknown
+  const std::vector<double> left = {2, 2, 3};  // predicted seconds of the runs left
+  EXPECT_NEAR(grid_seconds_left(left, 0, 1), 7.0, 1e-12);
+  EXPECT_NEAR(grid_seconds_left(left, 1, 2), 3.0, 1e-12);  // 1 s of it already run
+  EXPECT_NEAR(grid_seconds_left(left, 1, 8), 2.0, 1e-12);  // three runs keep three workers busy
+  EXPECT_EQ(grid_seconds_left(left, 10, 2), 0.0);
+  EXPECT_EQ(grid_seconds_left({}, 0, 2), 0.0);
+  EXPECT_LT(grid_seconds_left({2, -1}, 0, 2), 0.0);  // a run of unknown length
 }
 
 TEST(Progress, PlannedUpdatesAreTheUpdatesTheTrainingLoopsTake) {
@@ -926,8 +923,10 @@ TEST(Progress, PlannedUpdatesAreTheUpdatesTheTrainingLoopsTake) {
 }
 
 // After a resume, the ETA is the work left at the rates the runs done took,
-// whatever their number: a count of runs would call the grid nearly done.
-TEST(Progress, GridEtaAfterAResumeIsTheWorkLeft) {
+// whatever their number (a count of runs would call the grid nearly done),
+// each cell at its own rates (an update of TD3's three networks is not one
+// of DQN's one).
+TEST(Progress, GridEtaAfterAResumeIsTheWorkLeftAtEachCellsRates) {
   const GridConfig grid = parse_grid_config(R"([grid]
 name = "eta"
 seeds = 2
@@ -946,20 +945,24 @@ preset = "rltools"
 source_steps = 20000
 target_steps = 5000
 )", "eta.toml");
-  const double a = 1e-4, b = 2e-3;  // what the finished runs took, per step and per update
+  // Seconds per step and per update of each cell's runs.
+  const std::map<std::string, std::pair<double, double>> rates = {{"dqn", {1e-4, 2e-3}}, {"td3", {3e-4, 5e-3}}};
   const int jobs = 2;
   GridEta eta(grid, RunShare{}, jobs);
   EXPECT_LT(eta.seconds_left(0), 0.0);  // no rate yet
   EXPECT_EQ(eta.fraction_done(), 0.0);
-  // Loaded from checkpoints: the four sources and every dqn target (the runs come in that order).
+  // Loaded from checkpoints: the four sources and every dqn target (the runs
+  // come in that order). Their actual work varies, so each cell's two rates
+  // can be told apart.
   std::vector<RunOutcome> outcomes(grid.runs.size());
   double done = 0, total = 0, expected = 0;
   std::size_t left = 0;
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
-    const RunWork w = planned_work(grid, grid.runs[i]);
+    const RunSpec& run = grid.runs[i];
+    const auto [a, b] = rates.at(grid.cells[run.cell].algo);
+    const RunWork w = planned_work(grid, run);
     total += w.steps + w.updates;
-    const bool loaded = grid.runs[i].role == RunRole::Source || grid.cells[grid.runs[i].cell].algo == "dqn";
-    if (!loaded) {
+    if (run.role != RunRole::Source && grid.cells[run.cell].algo == "td3") {
       expected += a * w.steps + b * w.updates;
       ++left;
       continue;
@@ -968,11 +971,11 @@ target_steps = 5000
     o.status = RunOutcome::Status::Complete;
     o.resumed = true;
     o.curves.steps = static_cast<std::int64_t>(w.steps);
-    o.curves.updates = static_cast<std::int64_t>(w.updates);
-    o.wall_time = a * w.steps + b * w.updates;
+    o.curves.updates = static_cast<std::int64_t>(w.updates * (run.seed == 0 ? 0.5 : 1.0));
+    o.wall_time = a * static_cast<double>(o.curves.steps) + b * static_cast<double>(o.curves.updates);
     done += w.steps + w.updates;
     ExperimentProgress p;
-    p.last = &grid.runs[i];
+    p.last = &run;
     p.last_outcome = &o;
     eta.finished(p);
   }

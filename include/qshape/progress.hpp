@@ -52,17 +52,19 @@ class WorkRate {
   mutable double a_ = 0, b_ = 0;
 };
 
-// The seconds left of a grid: the predicted time of the runs left, less
+// The seconds left of a grid: the predicted seconds of each run left, less
 // what the runs in progress have run already (`running_seconds`), shared
 // among min(jobs, runs left) workers. 0 when nothing is left; negative
-// (unknown) before any rate is known.
-double grid_seconds_left(const WorkRate& rate, const std::vector<RunWork>& left, double running_seconds, int jobs);
+// (unknown) if a prediction is (negative).
+double grid_seconds_left(const std::vector<double>& run_seconds, double running_seconds, int jobs);
 
 // The ETA of a grid's progress reports. Every run this process owns starts
 // as work left; a finished run leaves it, and if complete, its wall time
-// and actual work train the rate. Runs loaded from a checkpoint train it
-// too: their stored times measure this grid's runs, where a count of runs
-// loaded would only make the rest look quick.
+// and actual work train the rate of its cell (an update of one network costs
+// what an update of another does not) and the rate of the whole grid, used
+// for cells none of whose runs has finished. Runs loaded from a checkpoint
+// train them too: their stored times measure this grid's runs, where a
+// count of runs loaded would only make the rest look quick.
 class GridEta {
  public:
   GridEta(const GridConfig& grid, const RunShare& share, int jobs);
@@ -75,7 +77,8 @@ class GridEta {
   int jobs_;
   std::vector<RunWork> planned_;
   std::vector<char> left_;  // owned and not finished
-  WorkRate rate_;
+  std::vector<WorkRate> cell_rates_;
+  WorkRate grid_rate_;
   double total_ = 0, done_ = 0;  // planned work (steps + updates)
   double steps_here_ = 0;
 };

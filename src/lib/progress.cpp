@@ -79,17 +79,20 @@ double WorkRate::per_step() const { return solve(), a_; }
 double WorkRate::per_update() const { return solve(), b_; }
 double WorkRate::seconds(const RunWork& w) const { return per_step() * w.steps + per_update() * w.updates; }
 
-double grid_seconds_left(const WorkRate& rate, const std::vector<RunWork>& left, double running_seconds, int jobs) {
-  if (left.empty()) return 0;
-  if (!rate.known()) return -1;
+double grid_seconds_left(const std::vector<double>& run_seconds, double running_seconds, int jobs) {
+  if (run_seconds.empty()) return 0;
   double seconds = 0;
-  for (const RunWork& w : left) seconds += rate.seconds(w);
-  const double workers = static_cast<double>(std::min<std::size_t>(static_cast<std::size_t>(std::max(jobs, 1)), left.size()));
-  return std::max(0.0, seconds - running_seconds) / workers;
+  for (const double t : run_seconds) {
+    if (t < 0) return -1;
+    seconds += t;
+  }
+  const auto workers = std::min<std::size_t>(static_cast<std::size_t>(std::max(jobs, 1)), run_seconds.size());
+  return std::max(0.0, seconds - running_seconds) / static_cast<double>(workers);
 }
 
 GridEta::GridEta(const GridConfig& grid, const RunShare& share, int jobs)
-    : grid_(grid), jobs_(jobs), planned_(grid.runs.size()), left_(grid.runs.size(), 0) {
+    : grid_(grid), jobs_(jobs), planned_(grid.runs.size()), left_(grid.runs.size(), 0),
+      cell_rates_(grid.cells.size()) {
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
     if (!share.owns(grid.runs[i])) continue;
     planned_[i] = planned_work(grid, grid.runs[i]);
@@ -106,15 +109,21 @@ void GridEta::finished(const ExperimentProgress& p) {
   done_ += planned_[i].steps + planned_[i].updates;
   const RunOutcome& o = *p.last_outcome;
   if (o.status != RunOutcome::Status::Complete) return;
-  rate_.add({static_cast<double>(o.curves.steps), static_cast<double>(o.curves.updates)}, o.wall_time);
+  const RunWork work{static_cast<double>(o.curves.steps), static_cast<double>(o.curves.updates)};
+  cell_rates_[p.last->cell].add(work, o.wall_time);
+  grid_rate_.add(work, o.wall_time);
   if (!o.resumed) steps_here_ += static_cast<double>(o.curves.steps);
 }
 
 double GridEta::seconds_left(double running_seconds) const {
-  std::vector<RunWork> left;
-  for (std::size_t i = 0; i < left_.size(); ++i)
-    if (left_[i]) left.push_back(planned_[i]);
-  return grid_seconds_left(rate_, left, running_seconds, jobs_);
+  std::vector<double> left;
+  for (std::size_t i = 0; i < left_.size(); ++i) {
+    if (!left_[i]) continue;
+    const WorkRate& cell = cell_rates_[grid_.runs[i].cell];
+    const WorkRate& rate = cell.known() ? cell : grid_rate_;
+    left.push_back(rate.known() ? rate.seconds(planned_[i]) : -1);
+  }
+  return grid_seconds_left(left, running_seconds, jobs_);
 }
 
 double GridEta::fraction_done() const { return total_ > 0 ? std::clamp(done_ / total_, 0.0, 1.0) : 1.0; }
