@@ -853,7 +853,7 @@ TEST_F(CliTest, ProgressOnATerminalIsABarRedrawnInPlace) {
   const CommandResult r = run_command("cd " + shell_quote(dir().string()) + " && script -qec " +
                                       shell_quote(command) + " /dev/null");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("\r[========================] 100%  2k/2k steps  "), npos) << r.output;
+  EXPECT_NE(r.output.find("\r[====================] 100%  2k/2k steps  "), npos) << r.output;
   EXPECT_NE(r.output.find("\033[K"), npos) << r.output;
   EXPECT_EQ(r.output.find("train 100%"), npos) << r.output;  // no plain lines
 }

@@ -55,6 +55,9 @@ std::string presets_by_algo();
 
 // Whether stderr is a terminal (progress is then drawn in place).
 bool stderr_is_terminal();
+// `line` cut to fit the width of the terminal on stderr (a line that wraps
+// cannot be redrawn in place with \r); as it is if the width is unknown.
+std::string fit_terminal(const std::string& line);
 
 // The exit code for a parse error of `app` (help: 0, printed), after
 // printing "qshape: error: ..." naming an unknown command or option and the

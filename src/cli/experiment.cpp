@@ -55,9 +55,11 @@ class GridProgress {
     const bool bad = o.status != RunOutcome::Status::Complete;
     if (terminal_) {
       if (bad || !o.message.empty()) std::fprintf(stderr, "\r\033[K%s\n", run_line(p).c_str());
-      std::fprintf(stderr, "\r%s %3.0f%%  %zu/%zu runs  %zu failed  %s steps/s  ETA %s\033[K",
-                   progress_bar(eta_.fraction_done(), 24).c_str(), 100 * eta_.fraction_done(), p.done, p.total,
-                   p.failed, format_count(rate).c_str(), format_duration(left).c_str());
+      char text[160];
+      std::snprintf(text, sizeof text, " %3.0f%%  %zu/%zu runs  %zu failed  %s steps/s  ETA %s",
+                    100 * eta_.fraction_done(), p.done, p.total, p.failed, format_count(rate).c_str(),
+                    format_duration(left).c_str());
+      std::fprintf(stderr, "\r%s\033[K", fit_terminal(progress_bar(eta_.fraction_done(), 20) + text).c_str());
       drawn_ = p.done < p.total;
       if (!drawn_) std::fputc('\n', stderr);
     } else {

@@ -69,13 +69,15 @@ class TrainProgress {
     const double eta = ended_ ? 0 : rate_.known() ? rate_.seconds(left) : -1;
     const double steps_per_second = p.elapsed_seconds > 0 ? static_cast<double>(p.steps) / p.elapsed_seconds : 0;
     char text[256];
-    std::snprintf(text, sizeof text, "%3.0f%%  %s/%s steps  %lld episodes  mean return (last 100) %.1f  %s steps/s  %s %s",
+    // What matters most first: a narrow terminal cuts the end off.
+    std::snprintf(text, sizeof text, "%3.0f%%  %s/%s steps  %s steps/s  %s %s  %lld episodes  mean return (last 100) %.1f",
                   100 * fraction, format_count(static_cast<double>(p.steps)).c_str(),
-                  format_count(static_cast<double>(total_steps_)).c_str(), static_cast<long long>(p.episodes),
-                  p.recent_mean_return, format_count(steps_per_second).c_str(), ended_ ? "took" : "ETA",
-                  format_duration(ended_ ? p.elapsed_seconds : eta).c_str());
+                  format_count(static_cast<double>(total_steps_)).c_str(), format_count(steps_per_second).c_str(),
+                  ended_ ? "took" : "ETA", format_duration(ended_ ? p.elapsed_seconds : eta).c_str(),
+                  static_cast<long long>(p.episodes), p.recent_mean_return);
     if (terminal_) {
-      std::fprintf(stderr, "\r%s %s\033[K%s", progress_bar(fraction, 24).c_str(), text, ended_ ? "\n" : "");
+      const std::string line = fit_terminal(progress_bar(fraction, 20) + " " + text);
+      std::fprintf(stderr, "\r%s\033[K%s", line.c_str(), ended_ ? "\n" : "");
       drawn_ = !ended_;
     } else if (ended_ || fraction >= next_line_ || p.elapsed_seconds - last_line_ >= 60) {
       std::fprintf(stderr, "train %s\n", text);
