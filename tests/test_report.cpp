@@ -867,6 +867,8 @@ for name, torques in (("ac.h5", 9), ("dqn.h5", 0)):
   r = run_command(in_dir + tool + " ac.h5 --out ac.gif");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("the extension must be one of"), std::string::npos) << r.output;
+}
+
 // `--threshold KEY=X` with a KEY that is no cell, algorithm or family is
 // refused before any work; `--json` holds the numbers the report computes.
 TEST_F(ReportTest, CommandRefusesUnknownThresholdKeysAndWritesJson) {

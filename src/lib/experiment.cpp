@@ -135,7 +135,7 @@ std::uint64_t estimate_run_bytes(const GridConfig& grid, const RunSpec& run) {
   // episode, a float embedding of the widest layer, its value and indices.
   const auto z_pairs = static_cast<std::uint64_t>(grid.z.episodes) * 500;
   const auto z_bytes = z_pairs * (static_cast<std::uint64_t>(widest) * 4 + task.obs_dim() * 4 + 24);
-  if (run.role == RunRole::Source || method_uses_shaping(run.method)) bytes += 2 * z_bytes;
+  if (run.role == RunRole::Source || parse_method(run.method).uses_shaping()) bytes += 2 * z_bytes;
   return bytes;
 }
 

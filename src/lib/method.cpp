@@ -42,9 +42,11 @@ TerminalPotential terminal_potential_by_name(const std::string& name) {
 }
 
 std::string MethodSpec::label() const {
-  std::string label = method_name(method);
-  if (uses_shaping() && potential != PotentialKind::Z) label += ":" + potential_name(potential);
-  if (uses_shaping() && terminal != TerminalPotential::Zero) label += ":" + terminal_potential_name(terminal);
+  std::vector<std::string> parts{method_name(method)};
+  if (uses_shaping() && potential != PotentialKind::Z) parts.push_back(potential_name(potential));
+  if (uses_shaping() && terminal != TerminalPotential::Zero) parts.push_back(terminal_potential_name(terminal));
+  std::string label;
+  for (const auto& part : parts) label.append(label.empty() ? "" : ":").append(part);
   return label;
 }
 
