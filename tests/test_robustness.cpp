@@ -108,7 +108,9 @@ class Robustness : public testing::TempDirTest {
   // A clean failure: exit code 1 or 2, one line on stderr, no signal. After
   // work began (`started`), the command's start line may come first.
   static bool clean_failure(const Outcome& o, bool started = false) {
-    const auto lines = o.err_lines();
+    auto lines = o.err_lines();
+    // A usage error's one line may be followed by the "Try 'qshape X --help'." hint.
+    if (lines.size() >= 2 && lines.back().starts_with("Try 'qshape")) lines.pop_back();
     const bool one_line = started ? !lines.empty() && lines.size() <= 2 && lines.back().starts_with("qshape: error: ")
                                   : lines.size() == 1;
     return o.exited && (o.code == 1 || o.code == 2) && one_line;

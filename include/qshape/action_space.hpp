@@ -1,4 +1,4 @@
-// Action spaces as data (DESIGN.md section 3).
+// Action spaces as data (docs/design.md, "Action spaces and action maps").
 //
 // A discrete space is a table of torques: action index k applies torques[k].
 // A continuous space is a sorted union of disjoint closed torque intervals;

@@ -34,7 +34,7 @@ namespace qshape {
 template <class Scalar>
 using ActorCriticMatrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
 
-// Defaults are SB3 1.2's TD3 defaults (the paper's settings, DESIGN.md 1);
+// Defaults are SB3 1.2's TD3 defaults (the paper's settings);
 // actor_critic_defaults("ddpg") gives SB3 1.2's DDPG.
 struct ActorCriticConfig {
   std::string algo = "td3";  // "td3": twin critics; "ddpg": one critic

@@ -1,5 +1,5 @@
-// The `direct` transfer method's weights (DESIGN.md section 1, "Baselines";
-// issue 5, "The methods"): a target learner starts from the source's trained
+// The `direct` transfer method's weights (docs/design.md, "Methods and
+// controls"): a target learner starts from the source's trained
 // networks instead of a fresh initialisation.
 //
 // Discrete (DQN) targets: every hidden layer of the source Q-network is

@@ -18,7 +18,7 @@
 
 namespace qshape {
 
-// Defaults are SB3 1.2's DQN defaults (the paper's settings, DESIGN.md 1).
+// Defaults are SB3 1.2's DQN defaults (the paper's settings).
 struct DqnConfig {
   std::int64_t total_timesteps = 100'000;
   double learning_rate = 1e-4;

@@ -1,4 +1,4 @@
-// Running an experiment grid (issue 6): every run of a GridConfig, in
+// Running an experiment grid: every run of a GridConfig, in
 // parallel over runs, each run single-threaded and a pure function of its
 // settings and seed, so the results are the same for any number of jobs.
 //

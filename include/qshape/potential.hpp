@@ -1,11 +1,11 @@
-// The potential of the shaped reward (DESIGN.md section 1, step 3):
+// The potential of the shaped reward (docs/design.md, "The method"):
 //   Phi(s, a) = (1/|Z|) * sum_i cos(z(s, a), e_i) * q_i,  cos(x, y) = <x, y> / (||x|| ||y||),
 // over the set Z = {(e_i, q_i)} of source embeddings e_i and source values q_i.
 //
 // Layout (samples are columns, as in the MLP activations): E is (d x |Z|)
 // column-major, embedding e_i is column i (contiguous); q is (|Z|); a query
 // batch Zq is (d x B) with query z_j in column j; the potentials are (B).
-// (DESIGN.md writes E as |Z| rows of length d; this is the same matrix
+// (docs/design.md writes E as |Z| rows of length d; this is the same matrix
 // transposed, so the source network's last-hidden-layer activations can be
 // used as they are.)
 //

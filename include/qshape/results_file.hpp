@@ -1,4 +1,4 @@
-// The results file of an experiment grid (issue 6; layout, version 1:
+// The results file of an experiment grid (layout, version 1:
 // docs/results_layout.md): the grid config, per run the raw curves and
 // attributes, the source models and Z, and per (cell, method) the summary
 // curves on two x axes (episodes and environment steps). This header gives

@@ -279,6 +279,9 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--method", o->method,
                   "method label: " + joined(method_names()) + ", with options, e.g. shaping:shuffled:keep")
       ->check([](const std::string& label) {
+        const std::string base = label.substr(0, label.find(':'));
+        const auto& names = method_names();
+        if (std::find(names.begin(), names.end(), base) == names.end()) return unknown_name("method", base, names);
         try {
           parse_method(label);
           return std::string();
