@@ -869,6 +869,23 @@ for name, torques in (("ac.h5", 9), ("dqn.h5", 0)):
   EXPECT_NE(r.output.find("the extension must be one of"), std::string::npos) << r.output;
 }
 
+// A figure or CSV directory that cannot be written is refused before the
+// report is computed, not after it was printed.
+TEST_F(ReportTest, CommandChecksItsOutputsBeforeAnyWork) {
+  const auto png = cli("report results.h5 --png missing_dir/fig.png");
+  EXPECT_EQ(png.exit_code, 1) << png.output;
+  EXPECT_NE(png.output.find("--png missing_dir/fig.png: no directory missing_dir"), std::string::npos) << png.output;
+  EXPECT_EQ(png.output.find("shaping vs scratch"), std::string::npos) << png.output;  // no report
+  const auto gif = cli("report results.h5 --png fig.gif");
+  EXPECT_EQ(gif.exit_code, 2) << gif.output;
+  EXPECT_NE(gif.output.find("the extension must be one of .png, .pdf, .svg"), std::string::npos) << gif.output;
+  std::ofstream(file("afile")) << "x";
+  const auto csv = cli("report results.h5 --csv afile");
+  EXPECT_EQ(csv.exit_code, 1) << csv.output;
+  EXPECT_NE(csv.output.find("--csv afile: exists and is not a directory"), std::string::npos) << csv.output;
+  EXPECT_EQ(csv.output.find("shaping vs scratch"), std::string::npos) << csv.output;
+}
+
 // `--threshold KEY=X` with a KEY that is no cell, algorithm or family is
 // refused before any work; `--json` holds the numbers the report computes.
 TEST_F(ReportTest, CommandRefusesUnknownThresholdKeysAndWritesJson) {

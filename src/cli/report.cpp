@@ -73,11 +73,45 @@ int shell(const std::string& command) {
   return status != -1 && WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-// Draws the figure with tools/plot_results.py, with the aggregate panels from
-// the report's CSV files in `stats`; $QSHAPE_PYTHON overrides /usr/bin/python3.
-void draw_figure(const std::string& results, const std::string& png, const std::string& stats) {
+// The interpreter of the figure: $QSHAPE_PYTHON, else /usr/bin/python3.
+std::string plotting_python() {
   const char* chosen = std::getenv("QSHAPE_PYTHON");
-  const std::string python = chosen != nullptr && *chosen ? chosen : "/usr/bin/python3";
+  return chosen != nullptr && *chosen ? chosen : "/usr/bin/python3";
+}
+
+// Everything --png and --csv need, checked before the report is computed: the
+// figure's directory and format, the plotting tools, the CSV directory.
+void check_outputs(const std::string& png, const std::string& csv) {
+  namespace fs = std::filesystem;
+  if (!png.empty()) {
+    const fs::path path(png);
+    const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
+    if (!fs::is_directory(dir)) throw std::runtime_error("--png " + png + ": no directory " + dir.string());
+    const std::string ext = path.extension().string();
+    if (ext != ".png" && ext != ".pdf" && ext != ".svg")
+      throw UsageError("--png " + png + ": the extension must be one of .png, .pdf, .svg");
+    const std::string python = plotting_python();
+    if (!fs::exists(python))
+      throw std::runtime_error("--png needs " + python +
+                               " (with h5py and matplotlib: apt-get install python3-h5py python3-matplotlib)");
+    if (shell(quote(python) + " -c 'import h5py, matplotlib, numpy' >/dev/null 2>&1") != 0)
+      throw std::runtime_error("--png: " + python +
+                               " cannot import h5py, matplotlib and numpy (apt-get install python3-h5py "
+                               "python3-matplotlib)");
+  }
+  if (!csv.empty()) {
+    const fs::path dir(csv);
+    if (fs::exists(dir) && !fs::is_directory(dir))
+      throw std::runtime_error("--csv " + csv + ": exists and is not a directory");
+    const fs::path parent = dir.has_parent_path() ? dir.parent_path() : fs::path(".");
+    if (!fs::is_directory(parent)) throw std::runtime_error("--csv " + csv + ": no directory " + parent.string());
+  }
+}
+
+// Draws the figure with tools/plot_results.py, with the aggregate panels from
+// the report's CSV files in `stats` (check_outputs ran first).
+void draw_figure(const std::string& results, const std::string& png, const std::string& stats) {
+  const std::string python = plotting_python();
   const std::string script = std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py";
   if (!std::filesystem::exists(python))
     throw std::runtime_error("--png needs " + python +
@@ -207,6 +241,7 @@ void run(const ReportCommandOptions& o) {
         throw UsageError("--threshold " + key + "=...: " + unknown_name("key", key, keys) + "; a key is a cell, an "
                          "algorithm or a task family");
   }
+  check_outputs(o.png, o.csv);
   JsonOutput json(o.json);
   const Report report = compute_report(o.results, options);
   std::optional<ComputeReport> compute;
