@@ -659,7 +659,7 @@ TEST_F(ReportTest, CommandPrintsWritesCsvAndRefusesBadInput) {
   std::ofstream(file("blocker")) << "x";
   const auto csv = cli("report results.h5 --csv blocker/csv");
   EXPECT_NE(csv.exit_code, 0);
-  EXPECT_NE(csv.output.find("cannot create directory blocker/csv"), std::string::npos) << csv.output;
+  EXPECT_NE(csv.output.find("--csv blocker/csv: no directory blocker"), std::string::npos) << csv.output;
   // --png without a usable Python: a clear message.
   const auto no_python = cli("report results.h5 --png f.png", "QSHAPE_PYTHON=/nonexistent/python3");
   EXPECT_NE(no_python.exit_code, 0);
