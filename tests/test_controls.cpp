@@ -298,6 +298,27 @@ TEST(TerminalPotential, KeepKeepsGammaPhiNextOnTerminalTransitions) {
   for (const Eigen::Index j : {0, 2}) EXPECT_EQ(zero(0, j), keep(0, j));
 }
 
+// ---- Action maps in task files ------------------------------------------------------------
+
+TEST(ActionMaps, TaskFilesChooseThemAndRefuseThemWhereTheyDoNotApply) {
+  const auto tasks = parse_task_toml(
+      "[task.a]\nenv = \"pendulum\"\nintervals = [[0.0, 2.0]]\n"
+      "[task.b]\nenv = \"pendulum\"\nintervals = [[0.0, 2.0]]\naction_map = \"rescale\"\n",
+      "t.toml");
+  ASSERT_EQ(tasks.size(), 2u);
+  EXPECT_EQ(tasks[0].action_map, ActionMapKind::Clip);  // the default: the paper's
+  EXPECT_EQ(tasks[1].action_map, ActionMapKind::Rescale);
+  Task clipped = tasks[1];
+  clipped.action_map = ActionMapKind::Clip;
+  EXPECT_FALSE(clipped == tasks[1]);  // equality sees the map
+  expect_error<std::invalid_argument>(
+      [] { parse_task_toml("[task.c]\nenv = \"pendulum\"\nintervals = [[0.0, 2.0]]\naction_map = \"stretch\"\n", "t.toml"); },
+      {"t.toml:4", "unknown action map 'stretch'; known action maps: clip, rescale"});
+  expect_error<std::invalid_argument>(
+      [] { parse_task_toml("[task.d]\nenv = \"acrobot\"\ntorques = [0.0, 1.0]\naction_map = \"clip\"\n", "t.toml"); },
+      {"t.toml:4", "action_map applies to continuous tasks"});
+}
+
 // ---- The paper's clipped Box, against a hand-replayed episode ----------------------------
 
 // TD3 on pendulum-restricted (clip) with shaping, all steps in the warm-up
