@@ -517,7 +517,10 @@ TEST_F(Robustness, AGridsMemoryIsCheckedForItsConcurrentRuns) {
 TEST_F(Robustness, ASingleProcessGridNeedsNoMpi) {
   write_grid("grid.toml");
   if (std::system("strace -V >/dev/null 2>&1") == 0) {
-    const Outcome o = qshape("experiment grid.toml --out results.h5 --quiet", "", "strace -f -qq -e trace=openat -o trace.txt");
+    // LeakSanitizer cannot run under ptrace: a sanitizer build checks leaks everywhere but here.
+    const Outcome o = qshape("experiment grid.toml --out results.h5 --quiet",
+                             "export ASAN_OPTIONS=\"${ASAN_OPTIONS:+$ASAN_OPTIONS:}detect_leaks=0\";",
+                             "strace -f -qq -e trace=openat -o trace.txt");
     EXPECT_EQ(o.code, 0) << o.err;
     const std::string trace = slurp(file("trace.txt"));
     EXPECT_FALSE(trace.empty());
