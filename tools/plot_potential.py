@@ -36,29 +36,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-EXTENSIONS = (".png", ".pdf", ".svg")
+from figure_common import check_out, parse_size, positive_int, save, text_attr  # noqa: E402
 
 
-def parse_size(text):
-    try:
-        w, h = (float(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH in inches (e.g. 8x5), got {text!r}")
-    if not (w > 0 and h > 0):
-        raise argparse.ArgumentTypeError(f"the size must be positive, got {text!r}")
-    return w, h
 
 
-def positive_int(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
-    return value
-
-
-def text_attr(attrs, key, default=""):
-    value = attrs.get(key, default)
-    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def main():
@@ -71,12 +53,7 @@ def main():
     parser.add_argument("--font-size", type=float, default=9, help="base font size in points (default 9)")
     parser.add_argument("--dpi", type=positive_int, default=200, help="PNG resolution (default 200)")
     args = parser.parse_args()
-    ext = os.path.splitext(args.out)[1].lower()
-    if ext not in EXTENSIONS:
-        parser.error(f"--out {args.out}: the extension must be one of {', '.join(EXTENSIONS)}")
-    folder = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(folder):
-        parser.error(f"--out {args.out}: no directory {folder}")
+    check_out(parser, args.out)
 
     with h5py.File(args.potential, "r") as f:
         if text_attr(f.attrs, "qshape_format") != "qshape-potential":
@@ -118,7 +95,7 @@ def main():
     for index, (ax, (name, values)) in enumerate(zip(flat, panels)):
         # values[i, j] is at (x[i], y[j]): transpose so rows follow y.
         mesh = ax.pcolormesh(x, y, values.T, shading="nearest", vmin=low, vmax=high, cmap="viridis",
-                             rasterized=ext != ".png")
+                             rasterized=not args.out.lower().endswith(".png"))
         ax.set_title(name)
         # Axis labels on the outer panels only: the panels share their axes.
         if index // columns == rows - 1 or index + columns >= len(panels):
@@ -132,11 +109,7 @@ def main():
     width = max(30, int(size[0] * 72 / (0.55 * (args.font_size + 1))))
     fig.suptitle(textwrap.fill(title, width) + "\n" + textwrap.fill(slice_text, int(width * 1.2)),
                  fontsize=args.font_size + 1)
-    if ext == ".pdf":
-        metadata = {"Title": title, "Subject": description, "Creator": "tools/plot_potential.py"}
-    else:
-        metadata = {"Title": title, "Description": description}
-    fig.savefig(args.out, dpi=args.dpi, metadata=metadata)
+    save(fig, args.out, args.dpi, title, description, "tools/plot_potential.py")
     print(f"wrote {args.out}")
 
 

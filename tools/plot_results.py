@@ -42,29 +42,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from figure_common import check_out, parse_size, positive_int, save, text_attr  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 FORMAT = "qshape-results"
 VERSIONS = (1,)
 METHOD_ORDER = ["source", "scratch", "direct", "shaping", "direct+shaping"]
-EXTENSIONS = (".png", ".pdf", ".svg")
 
 
-def parse_size(text):
-    try:
-        w, h = (float(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH in inches (e.g. 12x4), got {text!r}")
-    if not (w > 0 and h > 0):
-        raise argparse.ArgumentTypeError(f"the size must be positive, got {text!r}")
-    return w, h
-
-
-def positive_int(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
-    return value
 
 
 def parse_args(argv):
@@ -89,12 +75,7 @@ def parse_args(argv):
     p.add_argument("--font-size", type=float, default=9, help="base font size in points (default 9)")
     p.add_argument("--dpi", type=positive_int, default=200, help="PNG resolution (default 200)")
     args = p.parse_args(argv)
-    ext = os.path.splitext(args.out)[1].lower()
-    if ext not in EXTENSIONS:
-        p.error(f"--out {args.out}: the extension must be one of {', '.join(EXTENSIONS)}")
-    folder = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(folder):
-        p.error(f"--out {args.out}: no directory {folder}")
+    check_out(p, args.out)
     if args.stats is not None and not os.path.isdir(args.stats):
         p.error(f"--stats {args.stats}: no such directory (write it with qshape report --csv DIR)")
     return args
@@ -119,10 +100,6 @@ def method_key(name):
     rank = METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER)
     return (rank, base, name != base, name)
 
-
-def text_attr(attrs, key, default=""):
-    value = attrs.get(key, default)
-    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def cell_title(name, group):
@@ -295,13 +272,8 @@ def main(argv):
         height = min(legend.get_window_extent(fig.canvas.get_renderer()).height / fig.bbox.height + 0.02, 0.6)
         fig.get_layout_engine().set(rect=(0, height, 1, 1 - height))
         grid_name = text_attr(f.attrs, "grid_name")
-        ext = os.path.splitext(args.out)[1].lower()
         description = f"qshape grid '{grid_name}' from {os.path.abspath(args.results)}; {band}"
-        if ext == ".pdf":
-            metadata = {"Title": f"qshape results: {grid_name}", "Subject": description, "Creator": "tools/plot_results.py"}
-        else:
-            metadata = {"Title": f"qshape results: {grid_name}", "Description": description}
-        fig.savefig(args.out, dpi=args.dpi, metadata=metadata)
+        save(fig, args.out, args.dpi, f"qshape results: {grid_name}", description, "tools/plot_results.py")
     print(f"wrote {args.out}")
 
 

@@ -79,6 +79,8 @@ std::string plotting_python() {
   return chosen != nullptr && *chosen ? chosen : "/usr/bin/python3";
 }
 
+std::string plotting_script() { return std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py"; }
+
 // Everything --png and --csv need, checked before the report is computed: the
 // figure's directory and format, the plotting tools, the CSV directory.
 void check_outputs(const std::string& png, const std::string& csv) {
@@ -91,6 +93,7 @@ void check_outputs(const std::string& png, const std::string& csv) {
     if (ext != ".png" && ext != ".pdf" && ext != ".svg")
       throw UsageError("--png " + png + ": the extension must be one of .png, .pdf, .svg");
     const std::string python = plotting_python();
+    if (!fs::exists(plotting_script())) throw std::runtime_error("--png: no plotting script " + plotting_script());
     if (!fs::exists(python))
       throw std::runtime_error("--png needs " + python +
                                " (with h5py and matplotlib: apt-get install python3-h5py python3-matplotlib)");
@@ -112,15 +115,7 @@ void check_outputs(const std::string& png, const std::string& csv) {
 // the report's CSV files in `stats` (check_outputs ran first).
 void draw_figure(const std::string& results, const std::string& png, const std::string& stats) {
   const std::string python = plotting_python();
-  const std::string script = std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py";
-  if (!std::filesystem::exists(python))
-    throw std::runtime_error("--png needs " + python +
-                             " (with h5py and matplotlib: apt-get install python3-h5py python3-matplotlib)");
-  if (!std::filesystem::exists(script)) throw std::runtime_error("--png: no plotting script " + script);
-  if (shell(quote(python) + " -c 'import h5py, matplotlib, numpy' >/dev/null 2>&1") != 0)
-    throw std::runtime_error("--png: " + python +
-                             " cannot import h5py, matplotlib and numpy (apt-get install python3-h5py "
-                             "python3-matplotlib)");
+  const std::string script = plotting_script();
   const int code = shell(quote(python) + " " + quote(script) + " " + quote(results) + " --out " + quote(png) +
                          " --stats " + quote(stats) + " >&2");
   if (code != 0)
