@@ -41,12 +41,17 @@ if(QSHAPE_SANITIZE)
   target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
 endif()
 
-# Each kernels/*.cpp file is one translation unit; the reference twins
-# (kernels/*_reference.cpp) must replay Gymnasium bit for bit, so they get no
-# fused multiply-add contraction and no builtin folding of pow(x, 2.0) into x*x.
-file(GLOB QSHAPE_KERNEL_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*.cpp)
-file(GLOB QSHAPE_REFERENCE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/kernels/*_reference.cpp)
-file(GLOB QSHAPE_LIBRARY_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/lib/*.cpp)
+# The library's layers, bottom up (docs/design.md, "Layers"): src/<layer>/
+# mirrors include/qshape/<layer>/. The reference twins
+# (src/kernels/*_reference.cpp) must replay Gymnasium bit for bit, so they get
+# no fused multiply-add contraction and no builtin folding of pow(x, 2.0) into x*x.
+set(QSHAPE_LAYERS core kernels envs nn transfer agents io bench experiment)
+set(QSHAPE_LIBRARY_SOURCES "")
+foreach(layer ${QSHAPE_LAYERS})
+  file(GLOB layer_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${layer}/*.cpp)
+  list(APPEND QSHAPE_LIBRARY_SOURCES ${layer_sources})
+endforeach()
+file(GLOB QSHAPE_REFERENCE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/kernels/*_reference.cpp)
 set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
   COMPILE_OPTIONS "-ffp-contract=off;-fno-builtin"
   # A precompiled header must be built with the same options as its users.
@@ -58,11 +63,11 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
 # as the pragmas of qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
 
-add_library(qshape ${QSHAPE_LIBRARY_SOURCES} ${QSHAPE_KERNEL_SOURCES})
+add_library(qshape ${QSHAPE_LIBRARY_SOURCES})
 add_library(qshape::qshape ALIAS qshape)
 target_include_directories(qshape
   PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
-  PRIVATE ${PROJECT_SOURCE_DIR}/kernels)
+  PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES}
   PRIVATE qshape_flags tomlplusplus::tomlplusplus)
@@ -79,7 +84,7 @@ add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
 set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
 target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
 target_precompile_headers(qshape_cli PRIVATE ${QSHAPE_PCH_HEADERS} <CLI/CLI.hpp>)
-target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli ${PROJECT_SOURCE_DIR}/bench ${PROJECT_SOURCE_DIR}/kernels)
+target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli)
 # `qshape report --png` runs tools/plot_results.py from the source tree.
 target_compile_definitions(qshape_cli PRIVATE QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
 if(QSHAPE_MPI)

@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "env_benchmark.hpp"
+#include "qshape/bench/env_benchmark.hpp"
 
 namespace {
 

@@ -9,7 +9,7 @@
 // that load changes do not fall on one case only. Timing is thread CPU time.
 #include <benchmark/benchmark.h>
 
-#include "qshape/nn_bench.hpp"
+#include "qshape/bench/nn_bench.hpp"
 
 namespace {
 

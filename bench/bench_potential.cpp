@@ -11,7 +11,7 @@
 #include <cstddef>
 #include <memory>
 
-#include "potential_benchmark.hpp"
+#include "qshape/bench/potential_benchmark.hpp"
 
 namespace {
 

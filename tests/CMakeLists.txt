@@ -13,7 +13,6 @@ foreach(source ${QSHAPE_TEST_SOURCES})
   get_filename_component(name ${source} NAME_WE)
   add_executable(${name} ${source})
   target_link_libraries(${name} PRIVATE qshape::qshape GTest::gtest_main qshape_flags)
-  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/kernels)
   target_compile_definitions(${name} PRIVATE
     QSHAPE_CLI_PATH="$<TARGET_FILE:qshape_cli>"
     QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"

@@ -2,7 +2,7 @@
 // semantics: the scaled-action map, gradients against finite differences, a
 // hand-computed TD3 step, policy delay, noise, presets, the training loop,
 // determinism, and the train/eval commands on actor-critic run files.
-#include "qshape/actor_critic.hpp"
+#include "qshape/agents/actor_critic.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>
@@ -18,9 +18,9 @@
 #include <string>
 #include <vector>
 
-#include "qshape/run_file.hpp"
-#include "qshape/settings.hpp"
-#include "qshape/task.hpp"
+#include "qshape/io/run_file.hpp"
+#include "qshape/core/settings.hpp"
+#include "qshape/envs/task.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

@@ -23,13 +23,13 @@
 #include <vector>
 
 #include "../src/cli/exit_codes.hpp"
-#include "qshape/actor_critic.hpp"
-#include "qshape/dqn.hpp"
-#include "qshape/experiment_config.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/progress.hpp"
-#include "qshape/run_file.hpp"
-#include "qshape/task.hpp"
+#include "qshape/agents/actor_critic.hpp"
+#include "qshape/agents/dqn.hpp"
+#include "qshape/experiment/experiment_config.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/experiment/progress.hpp"
+#include "qshape/io/run_file.hpp"
+#include "qshape/envs/task.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

@@ -13,13 +13,13 @@
 #include <numeric>
 #include <vector>
 
-#include "qshape/actor_critic.hpp"
-#include "qshape/method.hpp"
-#include "qshape/pendulum.hpp"
-#include "qshape/rng.hpp"
-#include "qshape/run_file.hpp"
-#include "qshape/source_model.hpp"
-#include "qshape/transfer.hpp"
+#include "qshape/agents/actor_critic.hpp"
+#include "qshape/transfer/method.hpp"
+#include "qshape/envs/pendulum.hpp"
+#include "qshape/core/rng.hpp"
+#include "qshape/io/run_file.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/transfer/transfer.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

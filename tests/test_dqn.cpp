@@ -1,6 +1,6 @@
 // Tests of DQN (src/lib/dqn.cpp) against Stable-Baselines3's semantics, of
 // its presets and settings (src/lib/settings.cpp), and of its determinism.
-#include "qshape/dqn.hpp"
+#include "qshape/agents/dqn.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>
@@ -17,8 +17,8 @@
 #include <string>
 #include <vector>
 
-#include "qshape/settings.hpp"
-#include "qshape/task.hpp"
+#include "qshape/core/settings.hpp"
+#include "qshape/envs/task.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

@@ -18,11 +18,11 @@
 #include <type_traits>
 #include <vector>
 
-#include "env_kernels.hpp"
-#include "fast_math.hpp"
-#include "qshape/acrobot.hpp"
-#include "qshape/pendulum.hpp"
-#include "qshape/rng.hpp"
+#include "qshape/kernels/env_kernels.hpp"
+#include "qshape/kernels/fast_math.hpp"
+#include "qshape/envs/acrobot.hpp"
+#include "qshape/envs/pendulum.hpp"
+#include "qshape/core/rng.hpp"
 
 namespace qshape {
 namespace {

@@ -6,10 +6,10 @@
 #include <numbers>
 #include <vector>
 
-#include "qshape/acrobot.hpp"
-#include "qshape/action_space.hpp"
-#include "qshape/pendulum.hpp"
-#include "qshape/task.hpp"
+#include "qshape/envs/acrobot.hpp"
+#include "qshape/core/action_space.hpp"
+#include "qshape/envs/pendulum.hpp"
+#include "qshape/envs/task.hpp"
 
 namespace qshape {
 namespace {

@@ -5,9 +5,9 @@
 // file opens with h5py in the documented layout; the target runs of a seed
 // start from the same networks; a bad grid fails before anything runs; and
 // `qshape report` reads the file.
-#include "qshape/experiment.hpp"
-#include "qshape/experiment_checkpoint.hpp"
-#include "qshape/report.hpp"
+#include "qshape/experiment/experiment.hpp"
+#include "qshape/experiment/experiment_checkpoint.hpp"
+#include "qshape/experiment/report.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -24,8 +24,8 @@
 #include <tuple>
 #include <vector>
 
-#include "qshape/hdf5_io.hpp"
-#include "qshape/results_file.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/io/results_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

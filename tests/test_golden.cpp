@@ -8,7 +8,7 @@
 
 #include <unistd.h>
 
-#include "qshape/golden.hpp"
+#include "qshape/envs/golden.hpp"
 
 namespace qshape {
 namespace {

@@ -1,7 +1,7 @@
 // Tests of the HDF5 layer (src/lib/hdf5_io.cpp).
-#include "qshape/hdf5_io.hpp"
+#include "qshape/io/hdf5_io.hpp"
 #include "test_support.hpp"
-#include "qshape/eigen.hpp"
+#include "qshape/core/eigen.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -17,12 +17,12 @@
 #include <xmmintrin.h>
 #endif
 
-#include "mlp_kernels.hpp"
-#include "qshape/adam.hpp"
-#include "qshape/loss.hpp"
-#include "qshape/mlp.hpp"
-#include "qshape/nn_bench.hpp"
-#include "qshape/rng.hpp"
+#include "qshape/kernels/mlp_kernels.hpp"
+#include "qshape/nn/adam.hpp"
+#include "qshape/nn/loss.hpp"
+#include "qshape/nn/mlp.hpp"
+#include "qshape/bench/nn_bench.hpp"
+#include "qshape/core/rng.hpp"
 
 namespace {
 

@@ -21,9 +21,9 @@
 #include <string>
 #include <vector>
 
-#include "potential.hpp"
-#include "qshape/potential.hpp"
-#include "qshape/rng.hpp"
+#include "qshape/kernels/potential_kernels.hpp"
+#include "qshape/nn/potential_model.hpp"
+#include "qshape/core/rng.hpp"
 
 namespace {
 

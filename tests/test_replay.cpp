@@ -1,5 +1,5 @@
 // Tests of the replay buffer (src/lib/replay_buffer.cpp).
-#include "qshape/replay_buffer.hpp"
+#include "qshape/agents/replay_buffer.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -13,9 +13,9 @@
 #include <utility>
 #include <vector>
 
-#include "qshape/hdf5_io.hpp"
+#include "qshape/io/hdf5_io.hpp"
 #include "test_support.hpp"
-#include "qshape/rng.hpp"
+#include "qshape/core/rng.hpp"
 
 namespace qshape {
 namespace {

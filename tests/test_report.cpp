@@ -1,7 +1,7 @@
 // The report of a results file (include/qshape/report.hpp) and `qshape
 // report`: numbers on constructed runs against hand computation, CSV files,
 // comparisons where shaping is clearly better, bad input.
-#include "qshape/report.hpp"
+#include "qshape/experiment/report.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,8 +16,8 @@
 #include <string>
 #include <vector>
 
-#include "qshape/hdf5_io.hpp"
-#include "qshape/results_file.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/io/results_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

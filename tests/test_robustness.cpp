@@ -18,10 +18,10 @@
 #include <string>
 #include <vector>
 
-#include "qshape/experiment.hpp"
-#include "qshape/experiment_checkpoint.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/output_guard.hpp"
+#include "qshape/experiment/experiment.hpp"
+#include "qshape/experiment/experiment_checkpoint.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/io/output_guard.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

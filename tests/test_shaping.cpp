@@ -2,7 +2,7 @@
 // (include/qshape/transfer.hpp): the shaping term, its place in the DQN and
 // TD3 TD targets, the potentials cached in the replay buffer, and the raw
 // returns the curves record.
-#include "qshape/transfer.hpp"
+#include "qshape/transfer/transfer.hpp"
 
 #include <gtest/gtest.h>
 
@@ -10,9 +10,9 @@
 #include <span>
 #include <vector>
 
-#include "qshape/actor_critic.hpp"
-#include "qshape/dqn.hpp"
-#include "qshape/source_model.hpp"
+#include "qshape/agents/actor_critic.hpp"
+#include "qshape/agents/dqn.hpp"
+#include "qshape/transfer/source_model.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

@@ -1,6 +1,6 @@
 // Statistics of learning curves (include/qshape/stats.hpp) against values
 // computed by hand; each hand computation is written next to its check.
-#include "qshape/stats.hpp"
+#include "qshape/experiment/stats.hpp"
 
 #include <gtest/gtest.h>
 
@@ -8,7 +8,7 @@
 #include <limits>
 #include <vector>
 
-#include "qshape/rng.hpp"
+#include "qshape/core/rng.hpp"
 #include "test_support.hpp"
 
 namespace qshape::stats {

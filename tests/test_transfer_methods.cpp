@@ -1,7 +1,7 @@
 // Tests of the transfer methods' building blocks: user-defined tasks (task
 // files, find_task), the task stored in run files, and the direct method's
 // weights (direct_transfer.hpp).
-#include "qshape/eigen.hpp"
+#include "qshape/core/eigen.hpp"
 
 #include <gtest/gtest.h>
 
@@ -9,12 +9,12 @@
 #include <cmath>
 #include <fstream>
 
-#include "qshape/direct_transfer.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/rng.hpp"
-#include "qshape/run_file.hpp"
-#include "qshape/source_model.hpp"
-#include "qshape/task.hpp"
+#include "qshape/transfer/direct_transfer.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/core/rng.hpp"
+#include "qshape/io/run_file.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/envs/task.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

@@ -21,13 +21,13 @@
 #include <string>
 #include <vector>
 
-#include "potential.hpp"  // kernels/: potential_reference_double
-#include "qshape/acrobot.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/pendulum.hpp"
-#include "qshape/source_model.hpp"
-#include "qshape/task.hpp"
-#include "qshape/z_file.hpp"
+#include "qshape/kernels/potential_kernels.hpp"
+#include "qshape/envs/acrobot.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/envs/pendulum.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/envs/task.hpp"
+#include "qshape/io/z_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

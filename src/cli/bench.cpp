@@ -7,10 +7,10 @@
 
 #include "commands.hpp"
 #include "conventions.hpp"
-#include "env_benchmark.hpp"
-#include "potential_benchmark.hpp"
-#include "qshape/nn_bench.hpp"
-#include "qshape/train_bench.hpp"
+#include "qshape/bench/env_benchmark.hpp"
+#include "qshape/bench/potential_benchmark.hpp"
+#include "qshape/bench/nn_bench.hpp"
+#include "qshape/bench/train_bench.hpp"
 
 namespace qshape::cli {
 

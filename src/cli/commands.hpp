@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "qshape/task.hpp"
+#include "qshape/envs/task.hpp"
 
 namespace qshape::cli {
 

@@ -3,7 +3,7 @@
 #include <stdexcept>
 
 #include "commands.hpp"
-#include "qshape/output_guard.hpp"
+#include "qshape/io/output_guard.hpp"
 
 namespace qshape::cli {
 

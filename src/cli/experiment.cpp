@@ -14,12 +14,12 @@
 #include "conventions.hpp"
 #include "exit_codes.hpp"
 #include "mpi_world.hpp"
-#include "qshape/experiment.hpp"
-#include "qshape/experiment_checkpoint.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/nn_bench.hpp"
-#include "qshape/output_guard.hpp"
-#include "qshape/progress.hpp"
+#include "qshape/experiment/experiment.hpp"
+#include "qshape/experiment/experiment_checkpoint.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/bench/nn_bench.hpp"
+#include "qshape/io/output_guard.hpp"
+#include "qshape/experiment/progress.hpp"
 
 namespace qshape::cli {
 

@@ -17,13 +17,13 @@
 
 #include "commands.hpp"
 #include "conventions.hpp"
-#include "qshape/actor_critic.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/pendulum.hpp"
-#include "qshape/potential.hpp"
-#include "qshape/source_model.hpp"
-#include "qshape/task.hpp"
-#include "qshape/z_file.hpp"
+#include "qshape/agents/actor_critic.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/envs/pendulum.hpp"
+#include "qshape/nn/potential_model.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/envs/task.hpp"
+#include "qshape/io/z_file.hpp"
 
 namespace qshape::cli {
 

@@ -11,10 +11,10 @@
 #include "commands.hpp"
 #include "conventions.hpp"
 #include "json.hpp"
-#include "qshape/hdf5_io.hpp"
-#include "qshape/nn_bench.hpp"
-#include "qshape/report.hpp"
-#include "qshape/task.hpp"
+#include "qshape/io/hdf5_io.hpp"
+#include "qshape/bench/nn_bench.hpp"
+#include "qshape/experiment/report.hpp"
+#include "qshape/envs/task.hpp"
 
 #ifndef QSHAPE_TOOLS_DIR
 #error "QSHAPE_TOOLS_DIR (the tools/ directory holding plot_results.py) must be defined"

@@ -11,8 +11,8 @@
 
 #include "commands.hpp"
 #include "conventions.hpp"
-#include "qshape/source_model.hpp"
-#include "qshape/z_file.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/io/z_file.hpp"
 
 namespace qshape::cli {
 

@@ -5,7 +5,7 @@
 #include "commands.hpp"
 #include "conventions.hpp"
 #include "exit_codes.hpp"
-#include "qshape/golden.hpp"
+#include "qshape/envs/golden.hpp"
 
 namespace qshape::cli {
 

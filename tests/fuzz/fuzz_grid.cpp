@@ -11,7 +11,7 @@
 #include <exception>
 #include <string>
 
-#include "qshape/experiment_config.hpp"
+#include "qshape/experiment/experiment_config.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   try {

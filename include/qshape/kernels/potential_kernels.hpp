@@ -1,0 +1,78 @@
+// Kernels of the potential Phi (layout, zero-vector rule and the two forms are
+// described in qshape/potential.hpp): the explicit and the folded form
+// (potential.cpp) beside a plain double loop straight from the formula
+// (potential_reference.cpp), which the tests check both against.
+//
+// Outputs come first, then inputs. Every kernel throws std::invalid_argument
+// for |Z| = 0 or mismatched shapes (check_potential_set,
+// check_potential_queries), and is a no-op for an empty batch (B = 0).
+//
+// Error bounds (u = 2^-24, S = sum_i |q_i| / |Z|, gamma_n = n u / (1 - n u),
+// first order in u; "exact" means exact arithmetic on the float inputs):
+//  - normalize_columns rounds each x_k / ||x|| from double once, so a unit
+//    column has componentwise relative error <= u (+ d 2^-53).
+//  - explicit: a cosine is a float dot of two such unit columns, error
+//    <= gamma_d sum_k |u_k v_k| + 2u <= (d + 2) u (Cauchy-Schwarz:
+//    sum_k |u_k v_k| <= 1), whatever order the GEMM sums in. In the weighted
+//    sum over Z, groups of four products s_i q_i meet in float (<= 4u of
+//    their absolute sum) and the groups accumulate in double (about
+//    |Z| 2^-53 S, negligible); the final rounding adds u |Phi| <= u S: in all
+//    <= (d + 8) u S.
+//  - folded: w is rounded once from double (|w^ - w| <= u |w| componentwise).
+//    The float dot <z, w^> errs by <= (d + 1) u ||z|| ||w||, and ||z|| from
+//    the float sum of squares, sqrt and the division by <= (d/2 + 2) u
+//    relative, on |Phi| <= ||w||: in all <= (1.5 d + 3) u ||w||, and
+//    ||w|| <= S by the triangle inequality.
+#pragma once
+
+#include "qshape/core/eigen.hpp"
+#include "qshape/nn/potential_model.hpp"
+
+namespace qshape::kernels {
+
+// Query columns normalised per block of the explicit form.
+inline constexpr Eigen::Index kPotentialQueryBlock = 512;
+// Floats of one similarity block (Z block height x query block width): 512 KiB,
+// so the block and the normalised queries stay in a 2 MiB L2.
+inline constexpr Eigen::Index kPotentialSimilarityFloats = 256 * 512;
+
+// Throws std::invalid_argument naming `who` unless |Z| >= 1 and q has |Z| entries.
+void check_potential_set(const char* who, Eigen::Index set_size, Eigen::Index values_size);
+// Throws std::invalid_argument naming `who` unless the queries (query_dim x
+// batch) have Z's embedding dimension and phi has one entry per query.
+void check_potential_queries(const char* who, Eigen::Index phi_size, Eigen::Index query_dim, Eigen::Index batch,
+                             Eigen::Index embedding_dim);
+
+// unit (d x n) = the columns of x (d x n) divided by their Euclidean norms,
+// computed in double and rounded once; a zero column stays zero. unit and x
+// must have the same shape and must not alias.
+void normalize_columns(Eigen::Ref<Eigen::MatrixXf> unit, const Eigen::Ref<const Eigen::MatrixXf>& x);
+
+// w (d) = normalize_cols(E) (d x |Z|) . q (|Z|) / |Z|, from the raw E,
+// accumulated in double and rounded once.
+void fold_potential_weights(Eigen::Ref<Eigen::VectorXf> w, const Eigen::Ref<const Eigen::MatrixXf>& embeddings,
+                            const Eigen::Ref<const Eigen::VectorXf>& values);
+
+// phi (B) = normalize_cols(Zq)^T (B x d) . unit_e (d x |Z|) . q (|Z|) / |Z|,
+// where unit_e = normalize_columns(E): blocks of kPotentialQueryBlock query
+// columns times blocks of Z, one float GEMM per block pair into
+// scratch.similarity, whose q-weighted column sums accumulate in double
+// (four products at a time summed in float first).
+void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
+                        const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings,
+                        const Eigen::Ref<const Eigen::VectorXf>& values, PotentialScratch& scratch);
+
+// phi (B): phi_j = <z_j, w> / ||z_j|| for the columns z_j of Zq (d x B), and 0
+// where ||z_j||^2 is 0; w (d) from fold_potential_weights. One float pass over
+// Zq, four columns at a time; phi_j depends on z_j and w alone, bit for bit.
+void potential_folded(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
+                      const Eigen::Ref<const Eigen::VectorXf>& weights);
+
+// phi (B) = (1/|Z|) sum_i cos(z_j, e_i) q_i for the columns z_j of Zq (d x B)
+// and e_i of the raw E (d x |Z|), q (|Z|): plain double loops, i ascending,
+// cos = 0 when either norm is 0.
+void potential_reference_double(Eigen::Ref<Eigen::VectorXd> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
+                                const Eigen::Ref<const Eigen::MatrixXf>& embeddings,
+                                const Eigen::Ref<const Eigen::VectorXf>& values);
+
+}  // namespace qshape::kernels

@@ -1,0 +1,323 @@
+#include "qshape/agents/replay_buffer.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <fstream>
+#include <new>
+#include <stdexcept>
+#include <string>
+
+namespace qshape {
+
+namespace {
+
+// "58.0 GB (58000000000 bytes)", decimal units.
+std::string bytes_text(std::uint64_t bytes) {
+  const double value = static_cast<double>(bytes);
+  char text[64];
+  if (value >= 1e9) std::snprintf(text, sizeof text, "%.1f GB", value / 1e9);
+  else if (value >= 1e6) std::snprintf(text, sizeof text, "%.1f MB", value / 1e6);
+  else if (value >= 1e3) std::snprintf(text, sizeof text, "%.1f kB", value / 1e3);
+  else return std::to_string(bytes) + " bytes";
+  return std::string(text) + " (" + std::to_string(bytes) + " bytes)";
+}
+
+// "capacity 1000 transitions (obs_dim 6, discrete actions)" for messages.
+std::string spec_text(const ReplaySpec& spec) {
+  std::string text = std::to_string(spec.capacity) + " transitions (obs_dim " + std::to_string(spec.obs_dim) + ", ";
+  if (spec.action_kind == ActionKind::discrete) text += "discrete actions";
+  else text += "continuous actions of dim " + std::to_string(spec.action_dim);
+  return text + (spec.potentials ? ", potentials)" : ")");
+}
+
+// Throws std::invalid_argument naming the offending field if `spec` is unusable.
+void validate(const ReplaySpec& spec) {
+  if (spec.capacity == 0) throw std::invalid_argument("replay buffer capacity must be at least 1, got 0");
+  if (spec.obs_dim == 0) throw std::invalid_argument("replay buffer obs_dim must be at least 1, got 0");
+  if (spec.action_kind == ActionKind::discrete && spec.action_dim != 1)
+    throw std::invalid_argument("a discrete replay buffer stores one action index, so action_dim must be 1, got " +
+                                std::to_string(spec.action_dim));
+  if (spec.action_kind == ActionKind::continuous && spec.action_dim == 0)
+    throw std::invalid_argument("a continuous replay buffer needs action_dim >= 1, got 0");
+}
+
+// Throws std::invalid_argument unless input `name` has `expected` values; `why()`
+// explains the expectation (built only on failure, add is on the hot path).
+template <class Why>
+void expect_values(const char* name, std::size_t got, std::size_t expected, Why why) {
+  if (got != expected)
+    throw std::invalid_argument(std::string("replay buffer add: ") + name + " has " + std::to_string(got) +
+                                " values, expected " + std::to_string(expected) + " (" + why() + ")");
+}
+
+// A non-negative integer attribute of `group`.
+std::size_t read_count(const h5::Group& group, std::string_view name) {
+  const std::int64_t value = group.attr_int(name);
+  if (value < 0)
+    throw std::runtime_error(group.describe() + ": attribute '" + std::string(name) + "' is " +
+                             std::to_string(value) + ", expected >= 0");
+  return static_cast<std::size_t>(value);
+}
+
+// Returns the prefix of `column` holding the first `count` values.
+template <class T>
+std::span<T> first(Column<T>& column, std::size_t count) {
+  return std::span<T>(column.data(), count);
+}
+template <class T>
+std::span<const T> first(const Column<T>& column, std::size_t count) {
+  return std::span<const T>(column.data(), count);
+}
+
+}  // namespace
+
+std::string_view action_kind_name(ActionKind kind) {
+  return kind == ActionKind::discrete ? "discrete" : "continuous";
+}
+
+std::optional<std::uint64_t> memory_available_bytes() {
+  std::ifstream meminfo("/proc/meminfo");
+  std::string line;
+  unsigned long long kilobytes = 0;
+  while (std::getline(meminfo, line))
+    if (std::sscanf(line.c_str(), "MemAvailable: %llu kB", &kilobytes) == 1) return std::uint64_t{kilobytes} * 1024;
+  return std::nullopt;
+}
+
+std::uint64_t ReplayBuffer::bytes_needed(const ReplaySpec& spec) {
+  // Per transition: obs and next_obs, the action, reward, two flags, two potentials.
+  const std::uint64_t action_bytes =
+      spec.action_kind == ActionKind::discrete ? sizeof(std::int32_t) : spec.action_dim * sizeof(float);
+  std::uint64_t per_transition = 0;
+  std::uint64_t total = 0;
+  const bool overflow =
+      __builtin_mul_overflow(std::uint64_t{2 * sizeof(float)}, std::uint64_t{spec.obs_dim}, &per_transition) ||
+      __builtin_add_overflow(per_transition,
+                             action_bytes + sizeof(float) + 2 * sizeof(std::uint8_t) +
+                                 (spec.potentials ? 2 * sizeof(float) : 0),
+                             &per_transition) ||
+      __builtin_mul_overflow(per_transition, std::uint64_t{spec.capacity}, &total);
+  if (overflow)
+    throw std::runtime_error("replay buffer of " + spec_text(spec) + " needs more than 2^64 bytes");
+  return total;
+}
+
+void ReplayBuffer::check_fits(const ReplaySpec& spec, std::optional<std::uint64_t> available_bytes) {
+  const std::uint64_t needed = bytes_needed(spec);
+  if (available_bytes && needed > *available_bytes)
+    throw std::runtime_error("replay buffer of " + spec_text(spec) + " needs " + bytes_text(needed) + " but " +
+                             bytes_text(*available_bytes) + " are available");
+}
+
+ReplayBuffer::ReplayBuffer(const ReplaySpec& spec) : spec_(spec) {
+  validate(spec);
+  check_fits(spec, memory_available_bytes());
+  const std::size_t c = spec.capacity;
+  try {
+    obs_.resize(c * spec.obs_dim);
+    next_obs_.resize(c * spec.obs_dim);
+    if (spec.action_kind == ActionKind::discrete) discrete_actions_.resize(c);
+    else actions_.resize(c * spec.action_dim);
+    rewards_.resize(c);
+    terminated_.resize(c);
+    truncated_.resize(c);
+    if (spec.potentials) {
+      phi_.resize(c);
+      phi_next_.resize(c);
+    }
+  } catch (const std::bad_alloc&) {
+    throw std::runtime_error("replay buffer of " + spec_text(spec) + ": cannot allocate " +
+                             bytes_text(bytes_needed(spec)));
+  }
+}
+
+void ReplayBuffer::add(const Transition& t) {
+  const std::uint8_t terminated = t.terminated ? 1 : 0;
+  const std::uint8_t truncated = t.truncated ? 1 : 0;
+  const bool discrete = spec_.action_kind == ActionKind::discrete;
+  add_batch({.n = 1,
+             .obs = t.obs,
+             .next_obs = t.next_obs,
+             .discrete_actions = discrete ? std::span(&t.discrete_action, 1) : std::span<const std::int32_t>(),
+             .actions = t.action,
+             .rewards = std::span(&t.reward, 1),
+             .terminated = std::span(&terminated, 1),
+             .truncated = std::span(&truncated, 1),
+             .phi = spec_.potentials ? std::span(&t.phi, 1) : std::span<const float>(),
+             .phi_next = spec_.potentials ? std::span(&t.phi_next, 1) : std::span<const float>()});
+}
+
+void ReplayBuffer::add_batch(const TransitionBatch& batch) {
+  const std::size_t n = batch.n;
+  const std::size_t d = spec_.obs_dim;
+  const std::size_t a = spec_.action_dim;
+  const bool discrete = spec_.action_kind == ActionKind::discrete;
+  const auto per_env = [n] { return "n " + std::to_string(n); };
+  const auto per_obs = [n, d] { return "obs_dim " + std::to_string(d) + " x n " + std::to_string(n); };
+  const auto per_action = [n, a, discrete] {
+    return discrete ? std::string("a discrete buffer takes discrete_actions")
+                    : "action_dim " + std::to_string(a) + " x n " + std::to_string(n);
+  };
+  const auto per_index = [n, discrete] {
+    return discrete ? "n " + std::to_string(n) : std::string("a continuous buffer takes actions");
+  };
+  const auto per_potential = [n, this] {
+    return spec_.potentials ? "n " + std::to_string(n) : std::string("the buffer keeps no potentials");
+  };
+  expect_values("obs", batch.obs.size(), d * n, per_obs);
+  expect_values("next_obs", batch.next_obs.size(), d * n, per_obs);
+  expect_values("discrete_actions", batch.discrete_actions.size(), discrete ? n : 0, per_index);
+  expect_values("actions", batch.actions.size(), discrete ? 0 : a * n, per_action);
+  expect_values("rewards", batch.rewards.size(), n, per_env);
+  expect_values("terminated", batch.terminated.size(), n, per_env);
+  expect_values("truncated", batch.truncated.size(), n, per_env);
+  expect_values("phi", batch.phi.size(), spec_.potentials ? n : 0, per_potential);
+  expect_values("phi_next", batch.phi_next.size(), spec_.potentials ? n : 0, per_potential);
+
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t slot = position_;
+    for (std::size_t k = 0; k < d; ++k) {
+      obs_[slot * d + k] = batch.obs[k * n + i];
+      next_obs_[slot * d + k] = batch.next_obs[k * n + i];
+    }
+    if (discrete) discrete_actions_[slot] = batch.discrete_actions[i];
+    else
+      for (std::size_t k = 0; k < a; ++k) actions_[slot * a + k] = batch.actions[k * n + i];
+    rewards_[slot] = batch.rewards[i];
+    terminated_[slot] = batch.terminated[i] != 0;
+    truncated_[slot] = batch.truncated[i] != 0;
+    if (spec_.potentials) {
+      phi_[slot] = batch.phi[i];
+      phi_next_[slot] = batch.phi_next[i];
+    }
+    position_ = (position_ + 1) % spec_.capacity;
+    size_ = std::min(size_ + 1, spec_.capacity);
+  }
+}
+
+void ReplayBuffer::set_potentials(std::size_t slot, float phi, float phi_next) {
+  if (!spec_.potentials) throw std::logic_error("set_potentials: this replay buffer keeps no potentials");
+  if (slot >= size_)
+    throw std::out_of_range("set_potentials: slot " + std::to_string(slot) + " is not filled (size " +
+                            std::to_string(size_) + ")");
+  phi_[slot] = phi;
+  phi_next_[slot] = phi_next;
+}
+
+void ReplayBuffer::sample(std::size_t batch_size, RandomStream& rng, Minibatch& out) const {
+  if (batch_size == 0) throw std::invalid_argument("replay buffer sample: batch_size must be at least 1, got 0");
+  if (size_ == 0)
+    throw std::logic_error("cannot sample from an empty replay buffer (capacity " + std::to_string(capacity()) + ")");
+  const auto b = static_cast<Eigen::Index>(batch_size);
+  const auto d = static_cast<Eigen::Index>(spec_.obs_dim);
+  const auto a = static_cast<Eigen::Index>(spec_.action_dim);
+  const bool discrete = spec_.action_kind == ActionKind::discrete;
+  const Eigen::Index with_potentials = spec_.potentials ? b : 0;
+  out.indices.resize(batch_size);
+  for (std::size_t& index : out.indices) index = rng.next_below(size_);
+  out.obs.resize(d, b);
+  out.next_obs.resize(d, b);
+  out.discrete_actions.resize(1, discrete ? b : 0);
+  out.actions.resize(a, discrete ? 0 : b);
+  out.rewards.resize(b);
+  out.terminated.resize(b);
+  out.phi.resize(with_potentials);
+  out.phi_next.resize(with_potentials);
+  // The gather: a few floats per column, copied by plain loops (a memcpy
+  // call per column costs more than the copy).
+  const float* obs = obs_.data();
+  const float* next_obs = next_obs_.data();
+  float* out_obs = out.obs.data();
+  float* out_next_obs = out.next_obs.data();
+  for (Eigen::Index j = 0; j < b; ++j) {
+    const std::size_t slot = out.indices[static_cast<std::size_t>(j)];
+    const float* from = obs + slot * spec_.obs_dim;
+    const float* from_next = next_obs + slot * spec_.obs_dim;
+    for (Eigen::Index k = 0; k < d; ++k) {
+      out_obs[k + j * d] = from[k];
+      out_next_obs[k + j * d] = from_next[k];
+    }
+    if (discrete) out.discrete_actions(j) = discrete_actions_[slot];
+    else
+      for (Eigen::Index k = 0; k < a; ++k)
+        out.actions(k, j) = actions_[slot * spec_.action_dim + static_cast<std::size_t>(k)];
+    out.rewards(j) = rewards_[slot];
+    out.terminated(j) = terminated_[slot];
+    if (spec_.potentials) {
+      out.phi(j) = phi_[slot];
+      out.phi_next(j) = phi_next_[slot];
+    }
+  }
+}
+
+void ReplayBuffer::save(const h5::Group& group) const {
+  const std::size_t n = size_;
+  const std::size_t d = spec_.obs_dim;
+  h5::write_format(group, kFormat, kFormatVersion);
+  group.set_attr_int("capacity", static_cast<std::int64_t>(spec_.capacity));
+  group.set_attr_int("obs_dim", static_cast<std::int64_t>(d));
+  group.set_attr_string("action_kind", action_kind_name(spec_.action_kind));
+  group.set_attr_int("action_dim", static_cast<std::int64_t>(spec_.action_dim));
+  group.set_attr_int("potentials", spec_.potentials ? 1 : 0);
+  group.set_attr_int("size", static_cast<std::int64_t>(n));
+  group.set_attr_int("position", static_cast<std::int64_t>(position_));
+  group.write<float>("obs", first(obs_, n * d), n, d);
+  group.write<float>("next_obs", first(next_obs_, n * d), n, d);
+  if (spec_.action_kind == ActionKind::discrete) group.write<std::int32_t>("actions", first(discrete_actions_, n));
+  else group.write<float>("actions", first(actions_, n * spec_.action_dim), n, spec_.action_dim);
+  group.write<float>("rewards", first(rewards_, n));
+  group.write<std::uint8_t>("terminated", first(terminated_, n));
+  group.write<std::uint8_t>("truncated", first(truncated_, n));
+  if (spec_.potentials) {
+    group.write<float>("phi", first(phi_, n));
+    group.write<float>("phi_next", first(phi_next_, n));
+  }
+}
+
+ReplayBuffer ReplayBuffer::load(const h5::Group& group) {
+  h5::check_format(group, kFormat, kFormatVersion, kFormatVersion);
+  ReplaySpec spec;
+  spec.capacity = read_count(group, "capacity");
+  spec.obs_dim = read_count(group, "obs_dim");
+  const std::string kind = group.attr_string("action_kind");
+  if (kind != "discrete" && kind != "continuous")
+    throw std::runtime_error(group.describe() + ": action_kind is '" + kind + "', expected 'discrete' or 'continuous'");
+  spec.action_kind = kind == "discrete" ? ActionKind::discrete : ActionKind::continuous;
+  spec.action_dim = read_count(group, "action_dim");
+  const std::int64_t potentials = group.attr_int("potentials");
+  if (potentials != 0 && potentials != 1)
+    throw std::runtime_error(group.describe() + ": potentials is " + std::to_string(potentials) + ", expected 0 or 1");
+  spec.potentials = potentials == 1;
+  const std::size_t n = read_count(group, "size");
+  const std::size_t position = read_count(group, "position");
+  if (n > spec.capacity || position >= spec.capacity || (n < spec.capacity && position != n))
+    throw std::runtime_error(group.describe() + ": inconsistent replay buffer: size " + std::to_string(n) +
+                             ", position " + std::to_string(position) + ", capacity " +
+                             std::to_string(spec.capacity) + " (expected size <= capacity, position < capacity, "
+                             "and position == size unless full)");
+
+  ReplayBuffer buffer = [&] {
+    try {
+      return ReplayBuffer(spec);
+    } catch (const std::exception& error) {
+      throw std::runtime_error(group.describe() + ": " + error.what());
+    }
+  }();
+  const std::size_t d = spec.obs_dim;
+  group.read_into("obs", first(buffer.obs_, n * d), {n, d});
+  group.read_into("next_obs", first(buffer.next_obs_, n * d), {n, d});
+  if (spec.action_kind == ActionKind::discrete) group.read_into("actions", first(buffer.discrete_actions_, n), {n});
+  else group.read_into("actions", first(buffer.actions_, n * spec.action_dim), {n, spec.action_dim});
+  group.read_into("rewards", first(buffer.rewards_, n), {n});
+  group.read_into("terminated", first(buffer.terminated_, n), {n});
+  group.read_into("truncated", first(buffer.truncated_, n), {n});
+  if (spec.potentials) {
+    group.read_into("phi", first(buffer.phi_, n), {n});
+    group.read_into("phi_next", first(buffer.phi_next_, n), {n});
+  }
+  buffer.size_ = n;
+  buffer.position_ = position;
+  return buffer;
+}
+
+}  // namespace qshape
