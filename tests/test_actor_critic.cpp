@@ -241,7 +241,7 @@ TEST(ActorCriticGradients, ActorLossThroughCriticAndTanh) {
     const MatrixD obs = random_matrix(3, 9, 5, -1.5, 1.5);
     MatrixD y(1, obs.cols());
     MlpScratch<double> scratch;
-    actor_unit_actions<double>(agent.actor(), obs, y, scratch);
+    infer_tanh<double>(agent.actor(), obs, y, scratch);
     ASSERT_GT(y.cwiseAbs().minCoeff(), 1e-3) << task.name;
     ASSERT_LT(y.cwiseAbs().maxCoeff(), 0.999) << task.name;  // tanh not saturated
 

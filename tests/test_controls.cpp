@@ -401,9 +401,9 @@ TEST(OldFormats, VersionOneRunFilesReadAndActorCriticSourcesAreRefusedByName) {
   downgrade(dir + "/dqn.h5");
   EXPECT_EQ(read_run_info(dir + "/td3.h5").format_version, 1);
   EXPECT_EQ(load_run_model(dir + "/td3.h5", "actor").net.sizes(), td3.actor->sizes());  // eval still works
-  expect_error<std::runtime_error>([&] { SourceModel::load(dir + "/td3.h5"); },
+  expect_error<std::runtime_error>([&] { load_source_model(dir + "/td3.h5"); },
                                    {"td3.h5", "format version 1", "critics read torques", "retrain the source"});
-  EXPECT_EQ(SourceModel::load(dir + "/dqn.h5").model_hash, dqn.model_hash);
+  EXPECT_EQ(load_source_model(dir + "/dqn.h5").model_hash, dqn.model_hash);
   std::filesystem::remove_all(dir);
 }
 

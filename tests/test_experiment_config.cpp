@@ -306,8 +306,10 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
   ASSERT_EQ(paper.cells.size(), 3u);
   for (const auto& cell : paper.cells) {
     EXPECT_EQ(cell.preset, "paper");
-    EXPECT_EQ(cell.methods, (std::vector<std::string>{"scratch", "direct", "shaping", "direct+shaping", "shaping:keep",
-                                                      "direct+shaping:keep"}));
+    // Phi(terminal) kept only where episodes terminate (Acrobot; Pendulum only truncates).
+    std::vector<std::string> methods{"scratch", "direct", "shaping", "direct+shaping"};
+    if (cell.algo == "dqn") methods.insert(methods.end(), {"shaping:keep", "direct+shaping:keep"});
+    EXPECT_EQ(cell.methods, methods);
     EXPECT_EQ(cell.z_policy, cell.algo == "dqn" ? "epsilon:0.05" : "greedy");
   }
   EXPECT_EQ(paper.cells[0].algo, "dqn");
@@ -324,7 +326,7 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
     EXPECT_EQ(paper.cells[c].target_steps, 50000);
   }
   EXPECT_EQ(std::get<ActorCriticConfig>(paper.cells[2].source_config).num_critics(), 1u);
-  EXPECT_EQ(paper.runs.size(), 3u * 5u * (1u + 6u));
+  EXPECT_EQ(paper.runs.size(), 5u * (1u + 6u) + 2u * 5u * (1u + 4u));
 
   const GridConfig quick = load_grid_config(dir + "quick.toml");
   EXPECT_GE(quick.seeds.size(), 5u);

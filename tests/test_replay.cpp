@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "qshape/io/hdf5_io.hpp"
+#include "qshape/io/replay_file.hpp"
 #include "test_support.hpp"
 #include "qshape/core/rng.hpp"
 
@@ -334,10 +335,10 @@ class ReplayFileTest : public ::testing::Test {
   ReplayBuffer round_trip(const ReplayBuffer& buffer) {
     {
       h5::AtomicFileWriter writer(path_);
-      buffer.save(writer.root().create_group("replay"));
+      write_replay_buffer(writer.root().create_group("replay"), buffer);
       writer.commit();
     }
-    return ReplayBuffer::load(h5::File::open(path_).root().open_group("replay"));
+    return read_replay_buffer(h5::File::open(path_).root().open_group("replay"));
   }
 
   // Saves `buffer` to /replay after `edit` has tampered with the group, then loads it.
@@ -346,11 +347,11 @@ class ReplayFileTest : public ::testing::Test {
     {
       h5::AtomicFileWriter writer(path_);
       const h5::Group group = writer.root().create_group("replay");
-      buffer.save(group);
+      write_replay_buffer(group, buffer);
       edit(group);
       writer.commit();
     }
-    ReplayBuffer::load(h5::File::open(path_).root().open_group("replay"));
+    read_replay_buffer(h5::File::open(path_).root().open_group("replay"));
   }
 
   fs::path path_;
@@ -434,7 +435,7 @@ TEST_F(ReplayFileTest, LoadRefusesOtherFormatsVersionsAndBrokenLayouts) {
     writer.commit();
   }
   expect_error<std::runtime_error>(
-      [&] { ReplayBuffer::load(h5::File::open(path_).root().open_group("replay")); },
+      [&] { read_replay_buffer(h5::File::open(path_).root().open_group("replay")); },
       {"'/replay'", "no qshape_format attribute"});
 }
 

@@ -374,7 +374,7 @@ TEST(ActorCriticShaping, TargetIsTheRawTargetPlusTheShapingTermAtTheBootstrapped
   RandomStream rng_noise(10);
   ActorCriticMatrix<float> y(1, b);
   MlpScratch<float> scratch;
-  actor_unit_actions<float>(probe.target_actor(), m.next_obs, y, scratch);
+  infer_tanh<float>(probe.target_actor(), m.next_obs, y, scratch);
   add_target_policy_noise<float>(y, config.target_policy_noise, config.target_noise_clip, rng_noise);
   Eigen::MatrixXf next_torques(1, b);
   for (Eigen::Index j = 0; j < b; ++j) next_torques(0, j) = static_cast<float>(probe.action_map().torque(y(0, j)));

@@ -368,7 +368,7 @@ TEST_F(RunTaskTest, UserTasksRoundTrip) {
   EXPECT_EQ(model.task, tasks[0]);
   EXPECT_EQ(model.task.action_space.torques()[1], 0.1);  // float64, exactly
   // The source model of a transfer reads the stored task too.
-  EXPECT_EQ(SourceModel::load(dqn_path).task, tasks[0]);
+  EXPECT_EQ(load_source_model(dqn_path).task, tasks[0]);
 
   const Mlp<float> actor = random_net({3, 8, 1}, 32), critic = random_net({4, 8, 1}, 33);
   const auto td3_path = file("td3.h5").string();
@@ -451,7 +451,7 @@ TEST_F(RunTaskTest, FilesWithoutTaskFallBackToTheBuiltInTask) {
   write_old_run_file(file("old.h5").string(), "acrobot-restricted", q);
   EXPECT_EQ(read_run_task(file("old.h5").string()), task_by_name("acrobot-restricted"));
   EXPECT_EQ(load_run_model(file("old.h5").string(), "q_network").task, task_by_name("acrobot-restricted"));
-  EXPECT_EQ(SourceModel::load(file("old.h5").string()).task, task_by_name("acrobot-restricted"));
+  EXPECT_EQ(load_source_model(file("old.h5").string()).task, task_by_name("acrobot-restricted"));
   write_old_run_file(file("old_user.h5").string(), "acrobot-strong", q);
   expect_error<std::runtime_error>([&] { read_run_task(file("old_user.h5").string()); },
                                    {"old_user.h5", "no /task", "unknown task 'acrobot-strong'"});

@@ -27,6 +27,7 @@
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/envs/task.hpp"
+#include "qshape/io/run_file.hpp"
 #include "qshape/io/z_file.hpp"
 #include "test_support.hpp"
 
@@ -169,7 +170,7 @@ TEST(SourcePolicyTest, ParsesWhatFitsTheSourceAndNamesTheProblemOtherwise) {
 // ---- sample_z and the Z file ---------------------------------------------------------------
 
 TEST_F(ZFileTest, DqnZFileRoundTripsEveryArrayAndAttribute) {
-  const SourceModel source = SourceModel::load(Sources::get().dqn());
+  const SourceModel source = load_source_model(Sources::get().dqn());
   ZRollout rollout;
   const ZSet z = sample_z(source, 4, 11, "epsilon:0.2", &rollout);
   EXPECT_EQ(z.model_hash, source.model_hash);
@@ -208,7 +209,7 @@ TEST_F(ZFileTest, DqnZFileRoundTripsEveryArrayAndAttribute) {
 }
 
 TEST_F(ZFileTest, ActorCriticZFileRoundTripsWithTheTorquesApplied) {
-  const SourceModel source = SourceModel::load(Sources::get().td3());
+  const SourceModel source = load_source_model(Sources::get().td3());
   ZRollout rollout;
   const ZSet z = sample_z(source, 3, 5, "gaussian:0.3", &rollout);
   EXPECT_EQ(z.network_name, "critic_0");
@@ -228,7 +229,7 @@ TEST_F(ZFileTest, ActorCriticZFileRoundTripsWithTheTorquesApplied) {
 
 TEST_F(ZFileTest, EpisodesEndExactlyOnceAndZHasOnePairPerStep) {
   for (const fs::path& model : {Sources::get().dqn(), Sources::get().td3()}) {
-    const SourceModel source = SourceModel::load(model);
+    const SourceModel source = load_source_model(model);
     ZRollout r;
     const ZSet z = sample_z(source, 5, 2, "greedy", &r);
     ASSERT_EQ(r.episodes.size(), 5u);
@@ -253,7 +254,7 @@ TEST_F(ZFileTest, EpisodesEndExactlyOnceAndZHasOnePairPerStep) {
 // actions in a fresh batch (same seed) reproduces every observation and reward.
 TEST_F(ZFileTest, ReplayingTheStoredActionsReproducesTheTrajectories) {
   {
-    const SourceModel source = SourceModel::load(Sources::get().dqn());
+    const SourceModel source = load_source_model(Sources::get().dqn());
     ZRollout r;
     sample_z(source, 3, 9, "epsilon:0.3", &r);
     AcrobotBatch<float> env(3, 9, AcrobotParams{}, source.task.action_space);
@@ -281,7 +282,7 @@ TEST_F(ZFileTest, ReplayingTheStoredActionsReproducesTheTrajectories) {
     }
   }
   {
-    const SourceModel source = SourceModel::load(Sources::get().td3());
+    const SourceModel source = load_source_model(Sources::get().td3());
     ZRollout r;
     sample_z(source, 2, 9, "gaussian:0.5", &r);
     PendulumBatch<float> env(2, 9, PendulumParams{}, source.task.action_space);
@@ -304,12 +305,12 @@ TEST_F(ZFileTest, ReplayingTheStoredActionsReproducesTheTrajectories) {
 // stored observations and actions (the same single batched forward pass).
 TEST_F(ZFileTest, StoredEmbeddingsAndValuesEqualAFreshEmbedOfTheStoredPairs) {
   for (const fs::path& model : {Sources::get().dqn(), Sources::get().td3()}) {
-    const SourceModel sampler = SourceModel::load(model);
+    const SourceModel sampler = load_source_model(model);
     ZRollout r;
     const ZSet z = sample_z(sampler, 3, 4, sampler.takes_action() ? "gaussian:0.2" : "epsilon:0.1", &r);
     write_z_file(file("z.h5"), z, r);
     const ZFile back = read_z_file(file("z.h5"));
-    const SourceModel fresh = SourceModel::load(model);
+    const SourceModel fresh = load_source_model(model);
     Eigen::MatrixXf obs, torques, e, out;
     pair_inputs(back.rollout, obs, torques);
     // The critic read each torque in the source's scaled units.
@@ -338,11 +339,11 @@ TEST_F(ZFileTest, StoredEmbeddingsAndValuesEqualAFreshEmbedOfTheStoredPairs) {
 TEST_F(ZFileTest, PotentialOfZsOwnStatesEqualsTheDoubleFormulaOnTheStoredEmbeddings) {
   for (const auto& [model, target] : {std::pair<fs::path, std::string>{Sources::get().dqn(), "acrobot-restricted"},
                                       {Sources::get().td3(), "pendulum-restricted"}}) {
-    const SourceModel source = SourceModel::load(model);
+    const SourceModel source = load_source_model(model);
     ZRollout r;
     write_z_file(file("z.h5"), sample_z(source, 2, 1, "greedy", &r), r);
     const ZFile zf = read_z_file(file("z.h5"));
-    ShapingPotential potential(SourceModel::load(model), zf.z, task_by_name(target));
+    ShapingPotential potential(load_source_model(model), zf.z, task_by_name(target));
     Eigen::MatrixXf obs, torques;
     pair_inputs(zf.rollout, obs, torques);
     Eigen::VectorXf phi(obs.cols());
@@ -360,7 +361,7 @@ TEST_F(ZFileTest, PotentialOfZsOwnStatesEqualsTheDoubleFormulaOnTheStoredEmbeddi
 }
 
 TEST_F(ZFileTest, SameSeedGivesAByteIdenticalFileAndAnotherSeedDoesNot) {
-  const SourceModel source = SourceModel::load(Sources::get().dqn());
+  const SourceModel source = load_source_model(Sources::get().dqn());
   for (const std::string name : {"a.h5", "b.h5"}) {
     ZRollout r;
     const ZSet z = sample_z(source, 3, 21, "epsilon:0.3", &r);
@@ -384,7 +385,7 @@ TEST_F(ZFileTest, ReadersRefuseWhatIsNotAZFile) {
   std::ofstream(file("text.h5")) << "not HDF5\n";
   expect_error<std::runtime_error>([&] { load_z_file(file("text.h5")); }, {file("text.h5").string()});
   expect_error<std::runtime_error>([&] { read_z_file(file("missing.h5")); }, {file("missing.h5").string()});
-  const SourceModel source = SourceModel::load(Sources::get().dqn());
+  const SourceModel source = load_source_model(Sources::get().dqn());
   ZRollout r;
   ZSet z = sample_z(source, 1, 0, "greedy", &r);
   // A rollout that does not describe Z is refused before anything is written.
@@ -466,7 +467,7 @@ TEST_F(ZFileTest, H5pyReadsTheMinariLayout) {
 // ---- The commands -----------------------------------------------------------------------------
 
 TEST_F(ZFileTest, SampleZPrintsASummaryLine) {
-  const SourceModel source = SourceModel::load(Sources::get().dqn());
+  const SourceModel source = load_source_model(Sources::get().dqn());
   const CommandResult r = qshape("sample-z --model " + shell_quote(source.path) + " --episodes 2 --out z.h5");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const ZFile zf = read_z_file(file("z.h5"));
@@ -591,7 +592,7 @@ TEST_F(ZFileTest, PotentialFileAgreesWithNumpyRecomputingTheFormulaFromTheFiles)
     std::cout << c.target << ": " << check.output;
     const h5::Group root = h5::File::open(file("phi.h5")).root();
     EXPECT_EQ(root.attr_string("task"), c.target);
-    EXPECT_EQ(root.attr_string("model_hash"), SourceModel::load(c.model).model_hash);
+    EXPECT_EQ(root.attr_string("model_hash"), load_source_model(c.model).model_hash);
     EXPECT_NE(root.attr_string("formula").find("cos"), std::string::npos);
     fs::remove(file("z.h5"));
     fs::remove(file("phi.h5"));
@@ -610,8 +611,8 @@ TEST_F(ZFileTest, PotentialTorquesSpreadOverTheUnionOfIntervals) {
 }
 
 TEST_F(ZFileTest, PotentialRefusesMismatchesNamingBothSides) {
-  const SourceModel dqn = SourceModel::load(Sources::get().dqn());
-  const SourceModel other = SourceModel::load(Sources::get().dqn_other());
+  const SourceModel dqn = load_source_model(Sources::get().dqn());
+  const SourceModel other = load_source_model(Sources::get().dqn_other());
   ASSERT_NE(dqn.model_hash, other.model_hash);
   ZRollout r;
   write_z_file(file("z_other.h5"), sample_z(other, 1, 0, "greedy", &r), r);

@@ -67,22 +67,6 @@ UnitActionMap checked_map(const ActorCriticConfig& config, const Task& task) {
   return UnitActionMap(task);
 }
 
-// y <- tanh(y) entry by entry with std::tanh (Eigen's packet tanh is a
-// coarser approximation, and GCC 12 warns falsely inside its AVX-512 code,
-// GCC bug 105593).
-template <class Scalar>
-void tanh_in_place(Eigen::Ref<ActorCriticMatrix<Scalar>> y) {
-  const Eigen::Index rows = y.rows(), cols = y.cols(), ld = y.outerStride();
-  Scalar* data = y.data();
-  if (ld == rows) {  // contiguous: one flat loop (the same std::tanh per entry)
-    const Eigen::Index size = rows * cols;
-    for (Eigen::Index i = 0; i < size; ++i) data[i] = std::tanh(data[i]);
-    return;
-  }
-  for (Eigen::Index j = 0; j < cols; ++j)
-    for (Eigen::Index k = 0; k < rows; ++k) data[k + j * ld] = std::tanh(data[k + j * ld]);
-}
-
 // torques (action_dim x B) = map(y) entry by entry.
 template <class Scalar>
 void to_torques(const UnitActionMap& map, const ActorCriticMatrix<Scalar>& y, ActorCriticMatrix<Scalar>& torques) {
@@ -213,13 +197,6 @@ TargetLearner target_learner(const ActorCriticConfig& c) {
 }
 
 template <class Scalar>
-void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
-                        Eigen::Ref<ActorCriticMatrix<Scalar>> y, MlpScratch<Scalar>& scratch) {
-  actor.infer(obs, y, scratch);
-  tanh_in_place<Scalar>(y);
-}
-
-template <class Scalar>
 void add_target_policy_noise(Eigen::Ref<ActorCriticMatrix<Scalar>> y, double std, double clip, RandomStream& rng) {
   if (std == 0 || clip == 0) return;
   const auto c = static_cast<Scalar>(clip);
@@ -268,7 +245,7 @@ void ActorCriticAgent<Scalar>::act(const float* obs, std::size_t n, float* unit_
   act_obs_ = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(obs, obs_dim_, cols)
                  .template cast<Scalar>();
   act_y_.resize(action_dim_, cols);
-  actor_unit_actions<Scalar>(actor_, act_obs_, act_y_, scratch_);
+  infer_tanh<Scalar>(actor_, act_obs_, act_y_, scratch_);
   for (Eigen::Index k = 0; k < action_dim_; ++k)
     for (Eigen::Index i = 0; i < cols; ++i) unit_actions[k * cols + i] = static_cast<float>(act_y_(k, i));
 }
@@ -278,7 +255,7 @@ void ActorCriticAgent<Scalar>::td_target(const ConstMatrixRef& next_obs, const C
                                          const ConstMatrixRef& terminated, RandomStream& rng, Matrix& target) {
   const Eigen::Index b = next_obs.cols();
   next_y_.resize(action_dim_, b);
-  actor_unit_actions<Scalar>(target_actor_, next_obs, next_y_, scratch_);
+  infer_tanh<Scalar>(target_actor_, next_obs, next_y_, scratch_);
   add_target_policy_noise<Scalar>(next_y_, config_.target_policy_noise, config_.target_noise_clip, rng);
   critic_in_.resize(obs_dim_ + action_dim_, b);
   stack_critic_input<Scalar>(critic_in_, next_obs, next_y_);
@@ -402,10 +379,6 @@ void ActorCriticAgent<Scalar>::load_weights(const Mlp<float>& actor, const std::
   }
 }
 
-template void actor_unit_actions<float>(const Mlp<float>&, const Eigen::Ref<const ActorCriticMatrix<float>>&,
-                                        Eigen::Ref<ActorCriticMatrix<float>>, MlpScratch<float>&);
-template void actor_unit_actions<double>(const Mlp<double>&, const Eigen::Ref<const ActorCriticMatrix<double>>&,
-                                         Eigen::Ref<ActorCriticMatrix<double>>, MlpScratch<double>&);
 template void add_target_policy_noise<float>(Eigen::Ref<ActorCriticMatrix<float>>, double, double, RandomStream&);
 template void add_target_policy_noise<double>(Eigen::Ref<ActorCriticMatrix<double>>, double, double, RandomStream&);
 template void stack_critic_input<float>(Eigen::Ref<ActorCriticMatrix<float>>,
@@ -440,7 +413,7 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
   while (remaining > 0) {
     obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
         env.out.obs.data(), actor.input_size(), cols);
-    actor_unit_actions<float>(actor, obs, y, scratch);
+    infer_tanh<float>(actor, obs, y, scratch);
     for (Eigen::Index k = 0; k < y.rows(); ++k)
       for (Eigen::Index i = 0; i < cols; ++i) torques[k * cols + i] = static_cast<float>(map.torque(y(k, i)));
     env.step(torques.data());

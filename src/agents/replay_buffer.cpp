@@ -50,25 +50,6 @@ void expect_values(const char* name, std::size_t got, std::size_t expected, Why 
                                 " values, expected " + std::to_string(expected) + " (" + why() + ")");
 }
 
-// A non-negative integer attribute of `group`.
-std::size_t read_count(const h5::Group& group, std::string_view name) {
-  const std::int64_t value = group.attr_int(name);
-  if (value < 0)
-    throw std::runtime_error(group.describe() + ": attribute '" + std::string(name) + "' is " +
-                             std::to_string(value) + ", expected >= 0");
-  return static_cast<std::size_t>(value);
-}
-
-// Returns the prefix of `column` holding the first `count` values.
-template <class T>
-std::span<T> first(Column<T>& column, std::size_t count) {
-  return std::span<T>(column.data(), count);
-}
-template <class T>
-std::span<const T> first(const Column<T>& column, std::size_t count) {
-  return std::span<const T>(column.data(), count);
-}
-
 }  // namespace
 
 std::string_view action_kind_name(ActionKind kind) {
@@ -248,76 +229,6 @@ void ReplayBuffer::sample(std::size_t batch_size, RandomStream& rng, Minibatch& 
       out.phi_next(j) = phi_next_[slot];
     }
   }
-}
-
-void ReplayBuffer::save(const h5::Group& group) const {
-  const std::size_t n = size_;
-  const std::size_t d = spec_.obs_dim;
-  h5::write_format(group, kFormat, kFormatVersion);
-  group.set_attr_int("capacity", static_cast<std::int64_t>(spec_.capacity));
-  group.set_attr_int("obs_dim", static_cast<std::int64_t>(d));
-  group.set_attr_string("action_kind", action_kind_name(spec_.action_kind));
-  group.set_attr_int("action_dim", static_cast<std::int64_t>(spec_.action_dim));
-  group.set_attr_int("potentials", spec_.potentials ? 1 : 0);
-  group.set_attr_int("size", static_cast<std::int64_t>(n));
-  group.set_attr_int("position", static_cast<std::int64_t>(position_));
-  group.write<float>("obs", first(obs_, n * d), n, d);
-  group.write<float>("next_obs", first(next_obs_, n * d), n, d);
-  if (spec_.action_kind == ActionKind::discrete) group.write<std::int32_t>("actions", first(discrete_actions_, n));
-  else group.write<float>("actions", first(actions_, n * spec_.action_dim), n, spec_.action_dim);
-  group.write<float>("rewards", first(rewards_, n));
-  group.write<std::uint8_t>("terminated", first(terminated_, n));
-  group.write<std::uint8_t>("truncated", first(truncated_, n));
-  if (spec_.potentials) {
-    group.write<float>("phi", first(phi_, n));
-    group.write<float>("phi_next", first(phi_next_, n));
-  }
-}
-
-ReplayBuffer ReplayBuffer::load(const h5::Group& group) {
-  h5::check_format(group, kFormat, kFormatVersion, kFormatVersion);
-  ReplaySpec spec;
-  spec.capacity = read_count(group, "capacity");
-  spec.obs_dim = read_count(group, "obs_dim");
-  const std::string kind = group.attr_string("action_kind");
-  if (kind != "discrete" && kind != "continuous")
-    throw std::runtime_error(group.describe() + ": action_kind is '" + kind + "', expected 'discrete' or 'continuous'");
-  spec.action_kind = kind == "discrete" ? ActionKind::discrete : ActionKind::continuous;
-  spec.action_dim = read_count(group, "action_dim");
-  const std::int64_t potentials = group.attr_int("potentials");
-  if (potentials != 0 && potentials != 1)
-    throw std::runtime_error(group.describe() + ": potentials is " + std::to_string(potentials) + ", expected 0 or 1");
-  spec.potentials = potentials == 1;
-  const std::size_t n = read_count(group, "size");
-  const std::size_t position = read_count(group, "position");
-  if (n > spec.capacity || position >= spec.capacity || (n < spec.capacity && position != n))
-    throw std::runtime_error(group.describe() + ": inconsistent replay buffer: size " + std::to_string(n) +
-                             ", position " + std::to_string(position) + ", capacity " +
-                             std::to_string(spec.capacity) + " (expected size <= capacity, position < capacity, "
-                             "and position == size unless full)");
-
-  ReplayBuffer buffer = [&] {
-    try {
-      return ReplayBuffer(spec);
-    } catch (const std::exception& error) {
-      throw std::runtime_error(group.describe() + ": " + error.what());
-    }
-  }();
-  const std::size_t d = spec.obs_dim;
-  group.read_into("obs", first(buffer.obs_, n * d), {n, d});
-  group.read_into("next_obs", first(buffer.next_obs_, n * d), {n, d});
-  if (spec.action_kind == ActionKind::discrete) group.read_into("actions", first(buffer.discrete_actions_, n), {n});
-  else group.read_into("actions", first(buffer.actions_, n * spec.action_dim), {n, spec.action_dim});
-  group.read_into("rewards", first(buffer.rewards_, n), {n});
-  group.read_into("terminated", first(buffer.terminated_, n), {n});
-  group.read_into("truncated", first(buffer.truncated_, n), {n});
-  if (spec.potentials) {
-    group.read_into("phi", first(buffer.phi_, n), {n});
-    group.read_into("phi_next", first(buffer.phi_next_, n), {n});
-  }
-  buffer.size_ = n;
-  buffer.position_ = position;
-  return buffer;
 }
 
 }  // namespace qshape

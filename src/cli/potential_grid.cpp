@@ -23,6 +23,7 @@
 #include "qshape/nn/potential_model.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/envs/task.hpp"
+#include "qshape/io/run_file.hpp"
 #include "qshape/io/z_file.hpp"
 
 namespace qshape::cli {
@@ -77,7 +78,7 @@ void run_potential(const PotentialOptions& o) {
   inputs.insert(inputs.end(), o.task_files.begin(), o.task_files.end());
   check_output("--out", o.out, inputs, o.force);
   const Task target = find_task(o.task, read_user_tasks(o.task_files));
-  SourceModel source = SourceModel::load(o.model);
+  SourceModel source = load_source_model(o.model);
   const ZSet z = load_z_file(o.z);
   ShapingPotential potential(source, z, target);  // refuses a Z of another model, or a task that does not fit
   PotentialModel explicit_model(z.embeddings, z.values);

@@ -12,6 +12,7 @@
 #include "commands.hpp"
 #include "conventions.hpp"
 #include "qshape/transfer/source_model.hpp"
+#include "qshape/io/run_file.hpp"
 #include "qshape/io/z_file.hpp"
 
 namespace qshape::cli {
@@ -29,7 +30,7 @@ struct SampleZOptions {
 
 void run_sample_z(const SampleZOptions& o) {
   check_output("--out", o.out, {o.model}, o.force);
-  const SourceModel source = SourceModel::load(o.model);
+  const SourceModel source = load_source_model(o.model);
   ZRollout rollout;
   const ZSet z = sample_z(source, o.episodes, o.seed, o.policy, &rollout);
   write_z_file(o.out, z, rollout);

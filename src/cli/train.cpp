@@ -139,7 +139,7 @@ Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetL
     throw std::invalid_argument("method " + o.method + " uses no Z; drop --z");
   std::optional<SourceModel> source;
   std::optional<ZSet> z;
-  if (!o.source.empty()) source = SourceModel::load(o.source);
+  if (!o.source.empty()) source = load_source_model(o.source);
   if (!o.z.empty()) z = load_z_file(o.z);
   return make_transfer(o.method, learner, task, source ? &*source : nullptr, z ? &*z : nullptr, o.seed);
 }

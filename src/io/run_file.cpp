@@ -1,5 +1,7 @@
 #include "qshape/io/run_file.hpp"
 
+#include "qshape/io/replay_file.hpp"
+
 #include <limits>
 #include <stdexcept>
 
@@ -201,7 +203,7 @@ void write_run_file(const std::string& path, const RunInfo& info, const Task& ta
 
   write_run_curves(root, curves);
 
-  if (replay) replay->save(root.create_group("replay"));
+  if (replay) write_replay_buffer(root.create_group("replay"), *replay);
   writer.commit();
 }
 
@@ -270,6 +272,29 @@ LoadedModel load_run_model(const std::string& path, const std::string& network) 
   const std::string group = "model/" + network;
   if (!root.is_group(group)) throw std::runtime_error(path + ": has no network '" + network + "' (/" + group + ")");
   return {std::move(info), std::move(task), load_mlp(root.open_group(group))};
+}
+
+SourceModel load_source_model(const std::string& run_path) {
+  RunInfo info = read_run_info(run_path);
+  if (info.algo != "dqn" && info.format_version < 2)
+    throw std::runtime_error(run_path + ": a " + info.algo + " run of format version " +
+                             std::to_string(info.format_version) +
+                             ", whose critics read torques in N m; sources now read scaled actions in [-1, 1] "
+                             "(SB3's units): retrain the source with this qshape");
+  Task task = read_run_task(run_path);
+  std::vector<Mlp<float>> nets;
+  if (info.algo == "dqn") {
+    nets.push_back(load_run_model(run_path, "q_network").net);
+  } else if (info.algo == "td3" || info.algo == "ddpg") {
+    nets.push_back(load_run_model(run_path, "actor").net);
+    for (std::size_t i = 0; i < (info.algo == "td3" ? 2u : 1u); ++i)
+      nets.push_back(load_run_model(run_path, "critic_" + std::to_string(i)).net);
+  } else {
+    throw std::runtime_error(run_path + ": unknown algo '" + info.algo + "' (known: dqn, td3, ddpg)");
+  }
+  std::vector<const Mlp<float>*> views;
+  for (const auto& net : nets) views.push_back(&net);
+  return SourceModel::from_networks(run_path, std::move(info), std::move(task), views);
 }
 
 }  // namespace qshape

@@ -323,11 +323,39 @@ void polyak_update(Mlp<Scalar>& target, const Mlp<Scalar>& online, double tau) {
   t = keep * t + take * online.parameters();
 }
 
+// Eigen's packet tanh is also where GCC 12 warns falsely inside its AVX-512
+// code (GCC bug 105593).
+template <class Scalar>
+void tanh_in_place(Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>> y) {
+  const Eigen::Index rows = y.rows(), cols = y.cols(), ld = y.outerStride();
+  Scalar* data = y.data();
+  if (ld == rows) {  // contiguous: one flat loop (the same std::tanh per entry)
+    const Eigen::Index size = rows * cols;
+    for (Eigen::Index i = 0; i < size; ++i) data[i] = std::tanh(data[i]);
+    return;
+  }
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index k = 0; k < rows; ++k) data[k + j * ld] = std::tanh(data[k + j * ld]);
+}
+
+template <class Scalar>
+void infer_tanh(const Mlp<Scalar>& net, const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& x,
+                Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>> y, MlpScratch<Scalar>& scratch) {
+  net.infer(x, y, scratch);
+  tanh_in_place<Scalar>(y);
+}
+
 template class Mlp<float>;
 template class Mlp<double>;
 template void hard_update<float>(Mlp<float>&, const Mlp<float>&);
 template void hard_update<double>(Mlp<double>&, const Mlp<double>&);
 template void polyak_update<float>(Mlp<float>&, const Mlp<float>&, double);
 template void polyak_update<double>(Mlp<double>&, const Mlp<double>&, double);
+template void tanh_in_place<float>(Eigen::Ref<Eigen::MatrixXf>);
+template void tanh_in_place<double>(Eigen::Ref<Eigen::MatrixXd>);
+template void infer_tanh<float>(const Mlp<float>&, const Eigen::Ref<const Eigen::MatrixXf>&, Eigen::Ref<Eigen::MatrixXf>,
+                                MlpScratch<float>&);
+template void infer_tanh<double>(const Mlp<double>&, const Eigen::Ref<const Eigen::MatrixXd>&,
+                                 Eigen::Ref<Eigen::MatrixXd>, MlpScratch<double>&);
 
 }  // namespace qshape

@@ -53,29 +53,6 @@ std::string text_hash(std::string_view text) {
   return hash_text(h);
 }
 
-SourceModel SourceModel::load(const std::string& run_path) {
-  RunInfo info = read_run_info(run_path);
-  if (info.algo != "dqn" && info.format_version < 2)
-    throw std::runtime_error(run_path + ": a " + info.algo + " run of format version " +
-                             std::to_string(info.format_version) +
-                             ", whose critics read torques in N m; sources now read scaled actions in [-1, 1] "
-                             "(SB3's units): retrain the source with this qshape");
-  Task task = read_run_task(run_path);
-  std::vector<Mlp<float>> nets;
-  if (info.algo == "dqn") {
-    nets.push_back(load_run_model(run_path, "q_network").net);
-  } else if (info.algo == "td3" || info.algo == "ddpg") {
-    nets.push_back(load_run_model(run_path, "actor").net);
-    for (std::size_t i = 0; i < (info.algo == "td3" ? 2u : 1u); ++i)
-      nets.push_back(load_run_model(run_path, "critic_" + std::to_string(i)).net);
-  } else {
-    throw std::runtime_error(run_path + ": unknown algo '" + info.algo + "' (known: dqn, td3, ddpg)");
-  }
-  std::vector<const Mlp<float>*> views;
-  for (const auto& net : nets) views.push_back(&net);
-  return from_networks(run_path, std::move(info), std::move(task), views);
-}
-
 SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task,
                                        const std::vector<const Mlp<float>*>& nets) {
   const bool dqn = info.algo == "dqn";

@@ -76,11 +76,6 @@ ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string
 // The target-learner description make_transfer needs (transfer.hpp).
 TargetLearner target_learner(const ActorCriticConfig& config);
 
-// y (action_dim x B) = tanh(actor(obs)) for obs (obs_dim x B).
-template <class Scalar>
-void actor_unit_actions(const Mlp<Scalar>& actor, const Eigen::Ref<const ActorCriticMatrix<Scalar>>& obs,
-                        Eigen::Ref<ActorCriticMatrix<Scalar>> y, MlpScratch<Scalar>& scratch);
-
 // SB3 target policy smoothing: y <- clip(y + clip(e, -clip, clip), -1, 1) with
 // e ~ N(0, std^2) drawn from rng entry by entry in column-major order (one
 // next_normal each); no draws and no change if std or clip is 0.

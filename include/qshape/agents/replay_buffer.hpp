@@ -9,7 +9,7 @@
 //
 // Storage is float32, transition-major: row i of obs is transition slot i, so
 // one sampled transition is one contiguous copy into a minibatch column.
-// The HDF5 layout written by save() is documented in docs/hdf5_layout.md.
+// Its file format lives in qshape/io/replay_file.hpp.
 #pragma once
 
 #include "qshape/core/eigen.hpp"  // first: before anything that pulls in Eigen
@@ -22,10 +22,13 @@
 #include <vector>
 
 #include "qshape/core/aligned.hpp"
-#include "qshape/io/hdf5_io.hpp"
 #include "qshape/core/rng.hpp"
 
 namespace qshape {
+
+namespace h5 {
+class Group;
+}
 
 enum class ActionKind : std::uint8_t { discrete, continuous };
 
@@ -89,10 +92,6 @@ std::optional<std::uint64_t> memory_available_bytes();
 
 class ReplayBuffer {
  public:
-  // Name and version of the HDF5 layout written by save().
-  static constexpr std::string_view kFormat = "qshape-replay";
-  static constexpr std::int64_t kFormatVersion = 1;
-
   // Validates `spec`, checks it fits in available memory, and allocates zeroed columns.
   explicit ReplayBuffer(const ReplaySpec& spec);
 
@@ -117,11 +116,6 @@ class ReplayBuffer {
   // replacement, one draw of `rng` per sample in order; reuses out's storage.
   void sample(std::size_t batch_size, RandomStream& rng, Minibatch& out) const;
 
-  // Writes the buffer into `group` (layout: docs/hdf5_layout.md, "Replay buffer").
-  void save(const h5::Group& group) const;
-  // Reads a buffer written by save(); throws on another format, version or an inconsistent layout.
-  static ReplayBuffer load(const h5::Group& group);
-
   const ReplaySpec& spec() const { return spec_; }
   std::size_t capacity() const { return spec_.capacity; }
   // Transitions held, at most capacity().
@@ -142,6 +136,8 @@ class ReplayBuffer {
   std::span<const float> phi_next() const { return phi_next_; }                        // [C] or empty
 
  private:
+  friend ReplayBuffer read_replay_buffer(const h5::Group& group);  // fills the columns it read
+
   ReplaySpec spec_;
   std::size_t position_ = 0;
   std::size_t size_ = 0;

@@ -9,44 +9,9 @@
 
 #include "qshape/core/action_space.hpp"
 #include "qshape/core/env_columns.hpp"
+#include "qshape/kernels/env_state.hpp"
 
 namespace qshape {
-
-// Physical parameters and limits; immutable once a batch is built.
-struct AcrobotParams {
-  double dt = 0.2;
-  double link_length_1 = 1.0;
-  double link_mass_1 = 1.0;
-  double link_mass_2 = 1.0;
-  double link_com_1 = 0.5;
-  double link_com_2 = 0.5;
-  double link_moi = 1.0;
-  double g = 9.8;
-  double max_vel_1 = 4 * 3.14159265358979323846;
-  double max_vel_2 = 9 * 3.14159265358979323846;
-  int time_limit = 500;
-
-  // Throws std::invalid_argument naming the first bad value.
-  void validate() const;
-};
-
-struct AcrobotSpec {
-  static constexpr std::size_t kObsDim = 6;  // cos t1, sin t1, cos t2, sin t2, dt1, dt2
-  static constexpr std::size_t kStateDim = 4;  // theta1, theta2, dtheta1, dtheta2 (final_state order)
-  // Source action space: torques {-1, 0, +1}.
-  static ActionSpace action_space() { return ActionSpace::discrete({-1.0, 0.0, 1.0}); }
-};
-
-template <class Real>
-struct AcrobotView {
-  Real* theta1;
-  Real* theta2;
-  Real* dtheta1;
-  Real* dtheta2;
-  EnvColumns<Real>* out;
-  std::size_t n;
-  std::uint64_t seed;
-};
 
 // A batch of n Acrobots. double runs the bit-exact reference kernel, float
 // the SIMD fast kernel. Actions are indices into the discrete action space's

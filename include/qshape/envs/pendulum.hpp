@@ -9,48 +9,11 @@
 
 #include "qshape/core/action_space.hpp"
 #include "qshape/core/env_columns.hpp"
+#include "qshape/kernels/env_state.hpp"
 
 namespace qshape {
 
-// Physical parameters and limits; immutable once a batch is built.
-struct PendulumParams {
-  double g = 10.0;
-  double m = 1.0;
-  double l = 1.0;
-  double dt = 0.05;
-  double max_speed = 8.0;
-  double max_torque = 2.0;
-  int time_limit = 200;
-  // Promotion rule of the action terms `3.0*u` and `0.001*u**2`: numpy 1.x
-  // evaluates them in float64 (false), numpy >= 2 in float32 (true). Only
-  // the double path distinguishes the two.
-  bool numpy2 = false;
-
-  // Throws std::invalid_argument naming the first bad value.
-  void validate() const;
-};
-
-// Shapes and bounds, declared once for trainers and tests.
-struct PendulumSpec {
-  static constexpr std::size_t kObsDim = 3;  // cos th, sin th, thdot
-  static constexpr std::size_t kStateDim = 2;  // th, thdot (final_state order)
-  static constexpr std::size_t kActionDim = 1;
-  // Source action space [-max_torque, max_torque].
-  static ActionSpace action_space(const PendulumParams& p) {
-    return ActionSpace::continuous({{-p.max_torque, p.max_torque}});
-  }
-};
-
 // Column pointers handed to the step kernels.
-template <class Real>
-struct PendulumView {
-  Real* th;
-  Real* thdot;
-  EnvColumns<Real>* out;
-  std::size_t n;
-  std::uint64_t seed;
-};
-
 // A batch of n Pendulums. double runs the bit-exact reference kernel, float
 // the SIMD fast kernel. Actions are torques in the units of the action space
 // (a continuous space; an action outside it is projected onto it, then

@@ -12,6 +12,8 @@
 #include "qshape/envs/task.hpp"
 #include "qshape/agents/training.hpp"
 #include "qshape/transfer/method.hpp"
+#include "qshape/transfer/source_model.hpp"
+#include "qshape/core/run_info.hpp"
 
 namespace qshape {
 
@@ -21,18 +23,6 @@ inline constexpr std::string_view kRunFormat = "qshape-run";
 // record their action map.
 inline constexpr std::int64_t kRunFormatVersion = 2;
 
-// Identity of a run, stored as root attributes.
-struct RunInfo {
-  std::string task;
-  std::string algo;
-  std::string method = "scratch";  // the method's label (transfer.hpp, MethodSpec::label)
-  std::uint64_t seed = 0;
-  std::string config_toml;  // every setting, as TOML
-  std::string source_model;  // transfer methods: path of the source run file ("" for scratch)
-  std::string source_hash;   // transfer methods: network_hash of the source's embedding network
-  std::string z_file;        // shaping methods: path of the Z file
-  std::int64_t format_version = kRunFormatVersion;  // of the file it was read from
-};
 
 // Writes an MLP as a self-describing group: attribute layer_sizes, the
 // activations, the embedding layer, and per Linear layer k the datasets
@@ -84,5 +74,11 @@ RunInfo read_run_info(const std::string& path);
 // stored) the built-in task named by the root attribute `task`. Throws
 // naming the file if neither works, or if /task's name differs from `task`.
 Task read_run_task(const std::string& path);
+
+// A trained source agent from a run file; throws naming the file if it is not
+// one, if its algo is unknown or a network is missing, or if it is an
+// actor-critic run of format version 1 (whose critics read torques, not
+// scaled actions).
+SourceModel load_source_model(const std::string& run_path);
 
 }  // namespace qshape

@@ -15,8 +15,7 @@
 #include <cstddef>
 #include <cstdint>
 
-#include "qshape/envs/acrobot.hpp"
-#include "qshape/envs/pendulum.hpp"
+#include "qshape/kernels/env_state.hpp"
 
 namespace qshape::kernels {
 

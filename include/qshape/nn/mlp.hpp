@@ -170,11 +170,28 @@ void hard_update(Mlp<Scalar>& target, const Mlp<Scalar>& online);
 template <class Scalar>
 void polyak_update(Mlp<Scalar>& target, const Mlp<Scalar>& online, double tau);
 
+// y <- tanh(y) entry by entry with std::tanh (Eigen's packet tanh is a
+// coarser approximation).
+template <class Scalar>
+void tanh_in_place(Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>> y);
+
+// y (outputs x B) = tanh(net(x)) for x (inputs x B): a tanh-squashed
+// policy's actions in [-1, 1].
+template <class Scalar>
+void infer_tanh(const Mlp<Scalar>& net, const Eigen::Ref<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>>& x,
+                Eigen::Ref<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>> y, MlpScratch<Scalar>& scratch);
+
 extern template class Mlp<float>;
 extern template class Mlp<double>;
 extern template void hard_update<float>(Mlp<float>&, const Mlp<float>&);
 extern template void hard_update<double>(Mlp<double>&, const Mlp<double>&);
 extern template void polyak_update<float>(Mlp<float>&, const Mlp<float>&, double);
 extern template void polyak_update<double>(Mlp<double>&, const Mlp<double>&, double);
+extern template void tanh_in_place<float>(Eigen::Ref<Eigen::MatrixXf>);
+extern template void tanh_in_place<double>(Eigen::Ref<Eigen::MatrixXd>);
+extern template void infer_tanh<float>(const Mlp<float>&, const Eigen::Ref<const Eigen::MatrixXf>&,
+                                       Eigen::Ref<Eigen::MatrixXf>, MlpScratch<float>&);
+extern template void infer_tanh<double>(const Mlp<double>&, const Eigen::Ref<const Eigen::MatrixXd>&,
+                                        Eigen::Ref<Eigen::MatrixXd>, MlpScratch<double>&);
 
 }  // namespace qshape

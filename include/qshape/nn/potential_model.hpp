@@ -32,16 +32,9 @@
 #pragma once
 
 #include "qshape/core/eigen.hpp"
+#include "qshape/kernels/potential_kernels.hpp"
 
 namespace qshape {
-
-// Working memory of the explicit form: flat column-major buffers, grown when
-// a call needs more and reused otherwise (no allocation in steady state).
-struct PotentialScratch {
-  Eigen::VectorXf unit_queries;  // d * (query block width): normalised query columns of the current block
-  Eigen::VectorXf similarity;    // (Z block height) * (query block width): cos(e_i, z_j) of the current block pair
-  Eigen::VectorXd sums;          // (query block width): sum_i cos(e_i, z_j) q_i so far
-};
 
 // The set Z, normalised and folded once, evaluating Phi for query batches.
 class PotentialModel {

@@ -22,7 +22,7 @@
 #include "qshape/transfer/method.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/nn/potential_model.hpp"
-#include "qshape/io/run_file.hpp"
+#include "qshape/core/run_info.hpp"
 #include "qshape/envs/task.hpp"
 
 namespace qshape {
@@ -48,13 +48,10 @@ struct SourceModel {
   std::string model_hash;      // network_hash(embedding_net)
   std::optional<UnitActionMap> unit_map;  // the source task's action map (actor-critic sources)
 
-  // Reads a qshape run file; throws naming the file if it is not one, if its
-  // algo is unknown or a network is missing, or if it is an actor-critic run
-  // of format version 1 (whose critics read torques, not scaled actions).
-  static SourceModel load(const std::string& run_path);
-  // A source from networks in memory (a run that just trained): `nets` holds
-  // q_network for dqn, or actor then critic_0, critic_1... for td3/ddpg.
-  // Checks as load does; `path` only names the source in messages.
+  // A source from networks (a run file's, qshape/io/run_file.hpp, or a run
+  // that just trained): `nets` holds q_network for dqn, or actor then
+  // critic_0, critic_1... for td3/ddpg. Throws if they do not fit the algo
+  // and task; `path` only names the source in messages.
   static SourceModel from_networks(std::string path, RunInfo info, Task task, const std::vector<const Mlp<float>*>& nets);
 
   // True for actor-critic sources, whose embedding reads an action.
@@ -81,7 +78,7 @@ struct SourceModel {
   }
 };
 
-// The set Z, read from a Z file (layout: docs/hdf5_layout.md, "Z file").
+// The set Z (its file: qshape/io/z_file.hpp).
 struct ZSet {
   Eigen::MatrixXf embeddings;  // E (d x |Z|), e_i in column i
   Eigen::VectorXf values;      // q (|Z|), q_i = Q_source(s_i, a_i)
