@@ -18,6 +18,7 @@
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/core/rng.hpp"
 #include "qshape/io/run_file.hpp"
+#include "qshape/io/task_file.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/transfer/transfer.hpp"
 #include "test_support.hpp"

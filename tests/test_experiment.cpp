@@ -25,7 +25,7 @@
 #include <vector>
 
 #include "qshape/io/hdf5_io.hpp"
-#include "qshape/io/results_file.hpp"
+#include "qshape/experiment/results_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

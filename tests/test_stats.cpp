@@ -1,6 +1,6 @@
 // Statistics of learning curves (include/qshape/stats.hpp) against values
 // computed by hand; each hand computation is written next to its check.
-#include "qshape/experiment/stats.hpp"
+#include "qshape/core/stats.hpp"
 
 #include <gtest/gtest.h>
 

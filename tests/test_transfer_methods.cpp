@@ -15,6 +15,7 @@
 #include "qshape/io/run_file.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/envs/task.hpp"
+#include "qshape/io/task_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {

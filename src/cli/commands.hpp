@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "qshape/envs/task.hpp"
+#include "qshape/io/task_file.hpp"
 
 namespace qshape::cli {
 
@@ -26,7 +27,7 @@ void check_output_path(const std::string& option, const std::string& out);
 // earlier writers of `out` that run no more.
 void check_output(const std::string& option, const std::string& out, const std::vector<std::string>& inputs,
                   bool force);
-// The user-defined tasks of every task file (task.hpp, read_task_file).
+// The user-defined tasks of every task file (qshape/io/task_file.hpp).
 std::vector<Task> read_user_tasks(const std::vector<std::string>& files);
 
 void add_verify_golden_command(CLI::App& app);

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "qshape/io/hdf5_io.hpp"
-#include "qshape/io/results_file.hpp"
+#include "qshape/experiment/results_file.hpp"
 #include "qshape/io/run_file.hpp"
 
 namespace qshape {

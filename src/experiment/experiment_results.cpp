@@ -4,7 +4,7 @@
 #include <map>
 
 #include "qshape/experiment/experiment.hpp"
-#include "qshape/io/results_file.hpp"
+#include "qshape/experiment/results_file.hpp"
 #include "qshape/io/run_file.hpp"
 
 namespace qshape {

@@ -15,7 +15,7 @@
 #include "qshape/experiment/experiment_config.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/bench/nn_bench.hpp"
-#include "qshape/io/results_file.hpp"
+#include "qshape/experiment/results_file.hpp"
 
 namespace qshape {
 

@@ -1,7 +1,7 @@
 // Tasks: an environment family plus an action space (docs/design.md, "Tasks").
 // A target task is a source environment with a different action space, with
 // its true shape. The built-in tasks are listed by task_names(); users define
-// others as data in a TOML task file (read_task_file), without recompiling.
+// others as data in a TOML task file (qshape/io/task_file.hpp), without recompiling.
 #pragma once
 
 #include <string>
@@ -53,6 +53,12 @@ EnvFamily env_family_by_name(const std::string& name);
 // Gymnasium's Pendulum-v1, which clips any larger torque).
 double pendulum_torque_limit();
 
+// Throws std::invalid_argument unless `name` is a usable task name: letters,
+// digits, '-' and '_' (it goes on command lines and into file attributes).
+void check_task_name(const std::string& name);
+// True if `name` is one of task_names().
+bool is_builtin_task(const std::string& name);
+
 // A task from its parts, validated as every user-defined task is: the
 // family's kind of space (acrobot: a torque table; pendulum: intervals),
 // pendulum intervals inside [-pendulum_torque_limit(), +limit] with
@@ -62,26 +68,6 @@ double pendulum_torque_limit();
 // std::invalid_argument naming the task and the offending value.
 Task make_task(const std::string& name, EnvFamily family, ActionSpace space,
                ActionMapKind action_map = ActionMapKind::Clip);
-
-// A task file: one TOML table per task,
-//
-//   [task.acrobot-strong]
-//   env = "acrobot"
-//   torques = [-2.0, 0.0, 2.0]      # discrete: the torque table, action k -> torques[k]
-//
-//   [task.pendulum-positive]
-//   env = "pendulum"
-//   intervals = [[0.5, 2.0]]        # continuous: increasing, disjoint [low, high] pairs
-//   action_map = "clip"             # continuous only: "clip" (default) or "rescale"
-//
-// Exactly one of torques / intervals, and the one that fits env. Every error
-// (TOML syntax, unknown key, wrong type, an empty or duplicate-valued list,
-// a bound exceeded, a name that shadows a built-in task) is a
-// std::invalid_argument whose message starts with "file:line: ".
-// Example: data/tasks/example.toml.
-std::vector<Task> read_task_file(const std::string& path);
-// The same from TOML text; `origin` stands for the file name in messages.
-std::vector<Task> parse_task_toml(const std::string& text, const std::string& origin);
 
 // The task called `name`: a built-in one first, then the first of
 // `user_tasks` with that name; throws std::invalid_argument listing every

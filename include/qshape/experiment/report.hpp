@@ -47,7 +47,7 @@
 #include <string>
 #include <vector>
 
-#include "qshape/experiment/stats.hpp"
+#include "qshape/core/stats.hpp"
 
 namespace qshape {
 

@@ -1,4 +1,4 @@
-#include "qshape/experiment/stats.hpp"
+#include "qshape/core/stats.hpp"
 
 #include <algorithm>
 #include <cmath>

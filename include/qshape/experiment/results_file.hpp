@@ -13,7 +13,7 @@
 
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/io/run_file.hpp"
-#include "qshape/experiment/stats.hpp"
+#include "qshape/core/stats.hpp"
 #include "qshape/agents/training.hpp"
 
 namespace qshape {

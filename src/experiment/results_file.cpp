@@ -1,4 +1,4 @@
-#include "qshape/io/results_file.hpp"
+#include "qshape/experiment/results_file.hpp"
 
 #include <algorithm>
 #include <limits>
