@@ -8,7 +8,8 @@
 #   bench/jobs_scaling.sh [ROUNDS] [QSHAPE]    (default 3 rounds, build/qshape)
 #
 # Takes about 5 minutes a round on the 2-core machine; run it with nothing
-# else running. Results: bench/README.md, "Jobs scaling".
+# else running. How to read it: bench/README.md, "Jobs scaling"; recorded
+# results: bench/results/.
 set -euo pipefail
 rounds=${1:-3}
 qshape=$(realpath "${2:-build/qshape}")
