@@ -1,13 +1,6 @@
-// The columns every environment batch publishes to its learner.
-//
-// Reset mode: same-step auto-reset. When env i finishes an episode during a
-// step (terminated or truncated), the same step resets it: obs then holds the
-// first observation of the new episode, while final_obs, final_return and
-// final_length hold the observation, raw return and length that ended the
-// old one (the learner bootstraps truncations from final_obs), and
-// final_state its last internal state. reward,
-// terminated and truncated always describe the step just taken; an episode
-// can be both terminated and truncated (goal reached on the time-limit step).
+// The columns every environment batch publishes to its learner, with same-step auto-reset: a step that ends env i's
+// episode also resets it, obs then holding the new episode's first observation and final_* the one that ended
+// (docs/design.md, "Environment batches").
 #pragma once
 
 #include <cstddef>

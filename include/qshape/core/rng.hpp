@@ -1,17 +1,5 @@
-// Counter-based random streams.
-//
-// Every consumer of randomness (an environment's resets, an agent's sampling,
-// a benchmark's random policy) owns a stream identified by a 64-bit key and
-// draws value number `counter` as a pure function of (key, counter). Nothing
-// depends on the order in which streams are advanced, so results are the same
-// whatever the thread count or the batch split.
-//
-// The generator is SplitMix64 used as a counter-based generator: draw c of
-// stream k is mix64(k + (c + 1) * golden). Its finaliser is a bijection with
-// full avalanche; consecutive counters of one stream are SplitMix64's own
-// sequence, which passes BigCrush. Keys are themselves mixed from (seed,
-// stream index), so two streams are far-apart windows of one period-2^64
-// sequence.
+// Counter-based random streams: draw `counter` of the stream keyed `key` is a pure function of (key, counter), so
+// results do not depend on the thread count or the batch split. The generator: docs/design.md, "Random streams".
 #pragma once
 
 #include <cstdint>

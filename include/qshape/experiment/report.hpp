@@ -1,40 +1,6 @@
-// The report of an experiment grid: per cell, each method's final
-// return, area under the learning curve and steps to a threshold, with
-// bootstrap confidence intervals, and the comparisons that answer the
-// paper's question (does shaping beat learning from scratch, and direct
-// transfer?). Everything is read from a results file (docs/results_layout.md,
-// "Report"): /runs/<i> attributes and curves, and the /summary steps axes.
-//
-// Definitions (per run; only runs with status "complete" count):
-// - final return: the mean return of the run's last greedy evaluation
-//   (curves/eval/mean_return[-1]).
-// - AUC: stats::normalised_auc of the run's training returns smoothed with the
-//   /summary window (W = 7, centred, over episodes) and resampled onto the
-//   method's /summary steps axis (stats::resample_on_steps), over the points
-//   from the first at which every complete run of the same cell and role has
-//   finished an episode to the budget: the mean smoothed training return over
-//   (almost all of) training, in return units. The same range for every
-//   target method of a cell, so methods compare.
-// - steps to threshold: the end step of the first training episode whose
-//   smoothed return is >= the threshold (stats::first_reach over the
-//   episodes' end steps), or "never". Per (cell, method): how many runs reach
-//   it, and the median over all complete runs with "never" counting as later
-//   than any step (so the median is "never" unless at least half reach it).
-// - across runs: mean, sample std (n - 1), n, and the percentile bootstrap CI
-//   of the mean (stats::bootstrap_mean_ci).
-// - comparisons (method vs baseline, in the same cell; the pairs:
-//   comparison_pairs): for AUC and for final return. Paired by seed when the
-//   two methods have a finite value for exactly the same seeds (each once):
-//   the mean of the per-seed differences with
-//   stats::bootstrap_paired_difference_ci and
-//   stats::paired_probability_of_improvement. Otherwise (a run failed, or the
-//   seeds differ) unpaired: the difference of the means with
-//   stats::bootstrap_mean_difference_ci and the Mann-Whitney
-//   stats::probability_of_improvement over all couples of runs.
-// - aggregates across cells (rliable): per method, the IQM of the runs'
-//   scores min-max normalised per cell, with a stratified bootstrap CI, and
-//   their performance profile; per pair, the probability of improvement
-//   averaged over cells. Rule and reasons: docs/statistics.md.
+// The report of an experiment grid, read from a results file: per cell each method's final return, AUC and steps
+// to a threshold with bootstrap CIs, the method comparisons and the aggregates across cells. Definitions:
+// docs/results_layout.md, "Report"; docs/statistics.md.
 #pragma once
 
 #include <cstddef>

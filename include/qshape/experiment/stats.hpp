@@ -1,19 +1,6 @@
-// Statistics of learning curves across runs: smoothing, location and spread,
-// bootstrap confidence intervals, areas, thresholds, pairwise comparisons
-// (unpaired and paired by seed), aggregates across cells in the style of
-// rliable (Agarwal et al. 2021), and putting per-episode curves on a common
-// step axis. Definitions and their reasons: docs/statistics.md.
-//
-// Conventions shared by every function here:
-// - Inputs are spans of doubles; sums are taken left to right in index order
-//   (so results are reproducible to the last bit).
-// - Summary statistics of an empty sample (mean, std, IQM, CI, AUC,
-//   probability of improvement, ...) are undefined and throw
-//   std::invalid_argument naming the function; transformations of a curve
-//   (moving_average, resample_on_steps) map an empty curve to an empty one.
-// - Randomness (bootstrap) comes from the counter-based streams of
-//   qshape/rng.hpp keyed by a caller-given seed: the same inputs and seed
-//   give the same interval on every machine and thread count.
+// Statistics of learning curves across runs (docs/statistics.md): smoothing, spread, bootstrap CIs, areas,
+// thresholds, comparisons unpaired and paired by seed, rliable aggregates, curves on a common step axis. Sums in
+// index order; summaries of an empty sample throw std::invalid_argument; bootstraps draw from rng.hpp streams.
 #pragma once
 
 #include <cstddef>

@@ -1,31 +1,6 @@
-// Branch-free float sin and cos for the SIMD step kernels.
-//
-// Plain C++ that GCC vectorises inside `#pragma omp simd` loops: no table, no
-// branch, no libm call. Method (Cephes/SLEEF style):
-//   1. Symmetry: evaluate at |x|, give sin the sign of x (so sin(-x) = -sin x
-//      exactly, and sin(-0) = -0).
-//   2. Quadrant: j = nearest integer to |x| * 2/pi, by the 1.5 * 2^23 shift
-//      trick; the low two bits of the shifted float's bit pattern are j mod 4.
-//   3. Cody-Waite reduction r = |x| - j pi/2, pi/2 in three parts. It must
-//      stay accurate near the zeros of sin: for |x| <= 1000 the float closest
-//      to a multiple of pi/2 (x = 252.898209) leaves |r| = 4.2e-9, whose float
-//      ulp is 4.4e-16, so pi/2 is carried to more than 60 bits and the first,
-//      large product must be exact.
-//      With FMA: pi/2 = kPio2F1 + kPio2F2 + kPio2F3 (floats, 72 bits). The
-//      fused |x| - j kPio2F1 is exact (the difference is a multiple of 2^-24
-//      below 1 in magnitude), and the two later steps round at the size of r.
-//      Without FMA (a product would round first): in double, with
-//      pi/2 = kPio2Hi + kPio2Lo; kPio2Hi has 33 significant bits, so
-//      j kPio2Hi is exact for j < 2^20 and |x| - j kPio2Hi is exact
-//      (Sterbenz), and the one rounding left is at double precision.
-//   4. Minimax polynomials on [-pi/4, pi/4] (Cephes sinf/cosf coefficients),
-//      evaluated in float: sin r = r + r^3 P(r^2), cos r = 1 - r^2/2 + r^4 Q(r^2).
-//   5. Quadrant select with integer bit operations: odd j swaps the two
-//      polynomials, bit 1 of j (sin) or of j + 1 (cos) flips the sign.
-// Accuracy: at most 2 ulp against the correctly rounded result for
-// |x| <= 1000; both paths checked over every float of that range at 1.56 ulp
-// (tests/test_env_fast.cpp sweeps it). Usable up to |x| < 2^20 (about
-// 1.6e6), where the reductions stay exact. NaN and +-inf give NaN.
+// Branch-free float sin and cos for the SIMD step kernels (vectorised inside `#pragma omp simd`; no table, branch
+// or libm call): within 2 ulp for |x| <= 1000, usable up to |x| < 2^20, NaN for NaN and +-inf.
+// Method and accuracy: docs/kernels.md.
 #pragma once
 
 #include <bit>
@@ -78,7 +53,7 @@ inline float flip_sign(float x, std::uint32_t sign) {
   return std::bit_cast<float>(std::bit_cast<std::uint32_t>(x) ^ (sign & 0x80000000u));
 }
 
-// r = a - j pi/2 for a >= 0 and j = the integer nearest a 2/pi (step 3).
+// r = a - j pi/2 for a >= 0 and j = the integer nearest a 2/pi (docs/kernels.md, step 3).
 inline float reduce_quadrant(float a, float j) {
 #if defined(__FMA__)
   return std::fma(-j, kPio2F3, std::fma(-j, kPio2F2, std::fma(-j, kPio2F1, a)));

@@ -1,28 +1,6 @@
-// Kernels of the potential Phi (layout, zero-vector rule and the two forms are
-// described in qshape/potential.hpp): the explicit and the folded form
-// (potential.cpp) beside a plain double loop straight from the formula
-// (potential_reference.cpp), which the tests check both against.
-//
-// Outputs come first, then inputs. Every kernel throws std::invalid_argument
-// for |Z| = 0 or mismatched shapes (check_potential_set,
-// check_potential_queries), and is a no-op for an empty batch (B = 0).
-//
-// Error bounds (u = 2^-24, S = sum_i |q_i| / |Z|, gamma_n = n u / (1 - n u),
-// first order in u; "exact" means exact arithmetic on the float inputs):
-//  - normalize_columns rounds each x_k / ||x|| from double once, so a unit
-//    column has componentwise relative error <= u (+ d 2^-53).
-//  - explicit: a cosine is a float dot of two such unit columns, error
-//    <= gamma_d sum_k |u_k v_k| + 2u <= (d + 2) u (Cauchy-Schwarz:
-//    sum_k |u_k v_k| <= 1), whatever order the GEMM sums in. In the weighted
-//    sum over Z, groups of four products s_i q_i meet in float (<= 4u of
-//    their absolute sum) and the groups accumulate in double (about
-//    |Z| 2^-53 S, negligible); the final rounding adds u |Phi| <= u S: in all
-//    <= (d + 8) u S.
-//  - folded: w is rounded once from double (|w^ - w| <= u |w| componentwise).
-//    The float dot <z, w^> errs by <= (d + 1) u ||z|| ||w||, and ||z|| from
-//    the float sum of squares, sqrt and the division by <= (d/2 + 2) u
-//    relative, on |Phi| <= ||w||: in all <= (1.5 d + 3) u ||w||, and
-//    ||w|| <= S by the triangle inequality.
+// Kernels of the potential Phi (docs/potential.md): the explicit and the folded form beside a plain double loop
+// from the formula. Outputs first, then inputs; std::invalid_argument for |Z| = 0 or mismatched shapes; an empty
+// batch (B = 0) is a no-op. Error bounds: docs/potential.md.
 #pragma once
 
 #include "qshape/core/eigen.hpp"

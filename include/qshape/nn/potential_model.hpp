@@ -1,34 +1,6 @@
-// The potential of the shaped reward (docs/design.md, "The method"):
-//   Phi(s, a) = (1/|Z|) * sum_i cos(z(s, a), e_i) * q_i,  cos(x, y) = <x, y> / (||x|| ||y||),
-// over the set Z = {(e_i, q_i)} of source embeddings e_i and source values q_i.
-//
-// Layout (samples are columns, as in the MLP activations): E is (d x |Z|)
-// column-major, embedding e_i is column i (contiguous); q is (|Z|); a query
-// batch Zq is (d x B) with query z_j in column j; the potentials are (B).
-// (docs/design.md writes E as |Z| rows of length d; this is the same matrix
-// transposed, so the source network's last-hidden-layer activations can be
-// used as they are.)
-//
-// Zero vectors: cos(x, 0) = cos(0, y) = 0. A zero query (possible after ReLU)
-// has Phi = 0 exactly, never NaN; a zero e_i contributes 0 to every Phi but
-// still counts in |Z|.
-//
-// Two forms, equal in exact arithmetic:
-//   explicit: Phi = normalize_cols(Zq)^T (B x d) . normalize_cols(E) (d x |Z|) . q / |Z|:
-//             every cosine is formed (float GEMM, blocked so the similarity
-//             block stays in L2), then weighted by q and summed (four
-//             products in float, then in double).
-//             The reference form, and the basis of any non-linear similarity.
-//   folded:   w = normalize_cols(E) . q / |Z| (d) once, then
-//             Phi_j = <z_j, w> / ||z_j||: one float pass over Zq (the fast path).
-// Accuracy, against Phi computed exactly from the same float inputs, with
-// u = 2^-24 (half FLT_EPSILON) and S = sum_i |q_i| / |Z|:
-//   |Phi_explicit - Phi| <= (d + 8) u S,   |Phi_folded - Phi| <= (1.5 d + 4) u S
-// (the argument is in kernels/potential.hpp). Neither bound grows with |Z|.
-// Range: the folded form sums squares of query entries in float, so a query
-// needs ||z||^2 inside the float range (roughly 1e-19 <= |z_k| <= 1e19 for the
-// entries that matter); a query whose squared norm underflows to 0 counts as
-// zero. The explicit form normalises in double and has no such limit.
+// The potential Phi(s, a) = (1/|Z|) sum_i cos(z(s, a), e_i) q_i over Z = {(e_i, q_i)}, cos(x, 0) = 0, in an
+// explicit and a folded form; E is (d x |Z|) with e_i in column i, queries Zq (d x B) with z_j in column j.
+// Layout, zero vectors, accuracy bounds and range: docs/potential.md.
 #pragma once
 
 #include "qshape/core/eigen.hpp"
