@@ -1,4 +1,4 @@
-// Tests of DDPG and TD3 (src/lib/actor_critic.cpp) against Stable-Baselines3's
+// Tests of DDPG and TD3 (src/agents/actor_critic.cpp) against Stable-Baselines3's
 // semantics: the scaled-action map, gradients against finite differences, a
 // hand-computed TD3 step, policy delay, noise, presets, the training loop,
 // determinism, and the train/eval commands on actor-critic run files.
@@ -642,7 +642,7 @@ TEST(ActorCriticTraining, EvaluatesEveryEvalFreqAndAtTheEnd) {
   EXPECT_EQ(run.curves.evals[2].step, 600);
   EXPECT_EQ(run.curves.evals[2].returns.size(), 3u);
   // The final evaluation is of the returned actor. Evaluation k is seeded with
-  // stream_key(seed, 0, kEvalSeedDomain = 23) + k (src/lib/actor_critic.cpp).
+  // stream_key(seed, 0, kEvalSeedDomain = 23) + k (src/agents/actor_critic.cpp).
   const auto again = evaluate_actor(run.agent->actor(), restricted(), 3, stream_key(2, 0, 23) + 2);
   EXPECT_EQ(again, run.curves.evals[2].returns);
 }
@@ -716,7 +716,7 @@ TEST(ActorCriticDeterminism, SameSeedSameRunOtherSeedOtherRun) {
 }
 
 TEST(ActorCriticDeterminism, OneAndTwoThreadsGiveBitIdenticalRuns) {
-  // 4160 envs: chunks of 4096 and 64 (kMinChunk = 4096 in src/lib/pendulum.cpp,
+  // 4160 envs: chunks of 4096 and 64 (kMinChunk = 4096 in src/envs/pendulum.cpp,
   // chunks start on multiples of 64), so with two threads each steps its own
   // part of the batch, in training and in the final 4160-episode evaluation.
   // Few vector steps: on a loaded machine every parallel region can cost a

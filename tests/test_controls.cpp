@@ -1,4 +1,4 @@
-// Tests of the study's controls (include/qshape/method.hpp,
+// Tests of the study's controls (include/qshape/transfer/method.hpp,
 // source_model.hpp): method labels, each control potential against a plain
 // double-loop reference, the terminal-potential conventions, and the
 // paper's clipped Box (actions stored, torques applied, Phi in the source's

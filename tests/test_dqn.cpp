@@ -1,5 +1,5 @@
-// Tests of DQN (src/lib/dqn.cpp) against Stable-Baselines3's semantics, of
-// its presets and settings (src/lib/settings.cpp), and of its determinism.
+// Tests of DQN (src/agents/dqn.cpp) against Stable-Baselines3's semantics, of
+// its presets and settings (src/core/settings.cpp), and of its determinism.
 #include "qshape/agents/dqn.hpp"
 
 #include <gtest/gtest.h>
@@ -560,7 +560,7 @@ TEST(DqnTraining, FinalEvaluationIsOfTheFinalNetwork) {
     const DqnRun run = train_dqn(c, acrobot(), seed);
     ASSERT_EQ(run.curves.evals.size(), 1u);
     EXPECT_EQ(run.curves.evals.back().step, 4000);
-    // Evaluation k is seeded with stream_key(seed, 0, kEvalSeedDomain = 13) + k (src/lib/dqn.cpp).
+    // Evaluation k is seeded with stream_key(seed, 0, kEvalSeedDomain = 13) + k (src/agents/dqn.cpp).
     EXPECT_EQ(run.curves.evals.back().returns,
               evaluate_dqn(run.agent->q_network(), acrobot(), 3, stream_key(seed, 0, 13) + 0))
         << "seed " << seed;
@@ -730,7 +730,7 @@ TEST(DqnDeterminism, AnotherSeedGivesAnotherRun) {
 }
 
 TEST(DqnDeterminism, OneAndTwoThreadsGiveBitIdenticalRuns) {
-  // 2048 envs: two chunks of 1024 (kMinChunk in src/lib/acrobot.cpp), so with
+  // 2048 envs: two chunks of 1024 (kMinChunk in src/envs/acrobot.cpp), so with
   // two threads each thread steps half of the batch. 512 steps per env, past
   // Acrobot's 500-step limit, so every env finishes an episode.
   DqnConfig c;

@@ -1,4 +1,4 @@
-// The fast float path (kernels/fast_math.hpp, kernels/env_fast.cpp) against
+// The fast float path (include/qshape/kernels/fast_math.hpp, src/kernels/env_fast.cpp) against
 // its references: fast sin/cos against double libm, the fast step kernels
 // against the float reference twin and the double reference on single steps,
 // episode statistics under a random policy, and the batch step's

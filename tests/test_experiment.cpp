@@ -1,4 +1,4 @@
-// The grid runner (include/qshape/experiment.hpp) and the `qshape experiment`
+// The grid runner (include/qshape/experiment/experiment.hpp) and the `qshape experiment`
 // command: a tiny grid (DQN zoo with a [16, 16] net on Acrobot, TD3 rltools
 // on Pendulum, 2 seeds, all four methods) run in-process with one job and by
 // the CLI with two must give the same results file (wall times aside); the

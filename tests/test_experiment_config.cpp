@@ -1,4 +1,4 @@
-// Grid configs (include/qshape/experiment_config.hpp): a valid grid expands
+// Grid configs (include/qshape/experiment/experiment_config.hpp): a valid grid expands
 // into the expected runs with resolved settings; every bad config is an
 // error naming file:line and the problem; the shipped grids parse.
 #include "qshape/experiment/experiment_config.hpp"

@@ -1,4 +1,4 @@
-// Tests of the HDF5 layer (src/lib/hdf5_io.cpp).
+// Tests of the HDF5 layer (src/io/hdf5_io.cpp).
 #include "qshape/io/hdf5_io.hpp"
 #include "test_support.hpp"
 #include "qshape/core/eigen.hpp"

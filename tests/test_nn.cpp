@@ -1,6 +1,6 @@
-// Tests of the neural-network layer: Mlp (include/qshape/mlp.hpp), Adam and
+// Tests of the neural-network layer: Mlp (include/qshape/nn/mlp.hpp), Adam and
 // clip_grad_norm (adam.hpp), the losses (loss.hpp) and the MLP kernels
-// against their reference twins (kernels/mlp_kernels.hpp).
+// against their reference twins (include/qshape/kernels/mlp_kernels.hpp).
 #include <gtest/gtest.h>
 
 #include <algorithm>

@@ -1,10 +1,10 @@
-// Tests of the potential Phi (include/qshape/potential.hpp, kernels/potential.hpp):
+// Tests of the potential Phi (include/qshape/nn/potential_model.hpp, include/qshape/kernels/potential_kernels.hpp):
 // the explicit and the folded form against the plain double loop, their
 // agreement, zero vectors, scaling invariance, a hand-computed example,
 // blocking boundaries, and the validation messages.
 //
 // Tolerance. With S = sum_i |q_i| / |Z| and eps = FLT_EPSILON = 2u, the bounds
-// derived in kernels/potential.hpp are (d + 8) u S (explicit) and
+// derived in include/qshape/kernels/potential_kernels.hpp are (d + 8) u S (explicit) and
 // (1.5 d + 4) u S (folded) against Phi computed exactly from the float
 // inputs; the double reference is that exact value to within about
 // (d + |Z|) 2^-53 S. Both bounds are below form_tolerance = (d + 4) eps S,

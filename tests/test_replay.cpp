@@ -1,4 +1,4 @@
-// Tests of the replay buffer (src/lib/replay_buffer.cpp).
+// Tests of the replay buffer (src/agents/replay_buffer.cpp).
 #include "qshape/agents/replay_buffer.hpp"
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// The report of a results file (include/qshape/report.hpp) and `qshape
+// The report of a results file (include/qshape/experiment/report.hpp) and `qshape
 // report`: numbers on constructed runs against hand computation, CSV files,
 // comparisons where shaping is clearly better, bad input.
 #include "qshape/experiment/report.hpp"

@@ -1,4 +1,4 @@
-// Results files (include/qshape/results_file.hpp, docs/results_layout.md):
+// Results files (include/qshape/experiment/results_file.hpp, docs/results_layout.md):
 // the summary of synthetic runs read back with qshape and recomputed from the
 // raw curves with h5py + numpy; tools/plot_results.py draws it.
 #include "qshape/experiment/results_file.hpp"

@@ -1,5 +1,5 @@
 // Tests of potential-based reward shaping inside the learners
-// (include/qshape/transfer.hpp): the shaping term, its place in the DQN and
+// (include/qshape/transfer/transfer.hpp): the shaping term, its place in the DQN and
 // TD3 TD targets, the potentials cached in the replay buffer, and the raw
 // returns the curves record.
 #include "qshape/transfer/transfer.hpp"

@@ -1,4 +1,4 @@
-// Statistics of learning curves (include/qshape/stats.hpp) against values
+// Statistics of learning curves (include/qshape/core/stats.hpp) against values
 // computed by hand; each hand computation is written next to its check.
 #include "qshape/core/stats.hpp"
 

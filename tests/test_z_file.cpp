@@ -1,4 +1,4 @@
-// Tests of Z sampling and the Z file (include/qshape/z_file.hpp), of the
+// Tests of Z sampling and the Z file (include/qshape/io/z_file.hpp), of the
 // `qshape sample-z` and `qshape potential` commands, and of the potential
 // file read back and recomputed with h5py + numpy (docs/hdf5_layout.md,
 // "Z file" and "Potential file").
@@ -335,7 +335,7 @@ TEST_F(ZFileTest, StoredEmbeddingsAndValuesEqualAFreshEmbedOfTheStoredPairs) {
 // observations (and torques) against (1/|Z|) sum_i cos(e, e_i) q_i in double
 // from the stored embeddings. evaluate() embeds the same batch, so its z is
 // the stored e exactly and the only difference is the folded form's rounding,
-// bounded by (1.5 d + 4) u S (potential.hpp).
+// bounded by (1.5 d + 4) u S (docs/potential.md).
 TEST_F(ZFileTest, PotentialOfZsOwnStatesEqualsTheDoubleFormulaOnTheStoredEmbeddings) {
   for (const auto& [model, target] : {std::pair<fs::path, std::string>{Sources::get().dqn(), "acrobot-restricted"},
                                       {Sources::get().td3(), "pendulum-restricted"}}) {
@@ -512,7 +512,7 @@ TEST_F(ZFileTest, SampleZRefusesBadInputAndWritesNothing) {
 // float32 forward's error on z (the standard dot-product bound, layer by
 // layer, n_max the widest fan-in), 2 dz / ||z|| bounds what it changes in
 // each cosine, and (2.5 d + 12) u S is the sum of the two forms' bounds in
-// potential.hpp.
+// docs/potential.md.
 const char* const kRecomputePotential = R"(
 import sys, h5py, numpy as np
 u = 2.0 ** -24

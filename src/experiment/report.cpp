@@ -1,5 +1,5 @@
 // compute_report / print_report / write_report_csv: the report of a results
-// file. Definitions: include/qshape/report.hpp; columns: docs/results_layout.md.
+// file. Definitions: include/qshape/experiment/report.hpp; columns: docs/results_layout.md.
 #include "qshape/experiment/report.hpp"
 
 #include <algorithm>
