@@ -9,7 +9,8 @@ shift || true
 
 packages=(g++ cmake make pkg-config libeigen3-dev libhdf5-dev libcli11-dev libtomlplusplus-dev
           libgtest-dev libgmock-dev libbenchmark-dev libmpich-dev mpich ccache
-          python3 python3-h5py python3-numpy python3-matplotlib)
+          python3 python3-h5py python3-numpy python3-matplotlib
+          python3-dev pybind11-dev python3-pybind11 python3-pytest python3-pandas)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
