@@ -95,9 +95,46 @@ else()
   target_compile_definitions(qshape_cli PRIVATE QSHAPE_MPI=0)
 endif()
 
+# The Python module `qshape` (python/, docs/python.md): built by default when
+# Python 3 (with its headers) and pybind11 are found. The interpreter is
+# Debian's /usr/bin/python3 unless Python3_EXECUTABLE says otherwise (the
+# `python3` on PATH may be a pyenv shim without Debian's packages).
+if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "The Python the qshape module is built for and tested with")
+endif()
+find_package(Python3 3.8 COMPONENTS Interpreter Development.Module)
+if(Python3_FOUND)
+  find_package(pybind11 2.6 CONFIG QUIET)
+endif()
+set(QSHAPE_PYTHON_DEFAULT OFF)
+if(NOT (Python3_FOUND AND pybind11_FOUND))
+  message(STATUS "qshape: not building the Python module: needs Python 3 with its headers and pybind11 "
+                 "(Debian: python3-dev pybind11-dev; tools/setup.sh installs them), then -DQSHAPE_PYTHON=ON")
+elseif(QSHAPE_SANITIZE)
+  # An extension built with AddressSanitizer loads only into a process that
+  # starts with the ASan runtime, which /usr/bin/python3 does not.
+  message(STATUS "qshape: not building the Python module under QSHAPE_SANITIZE (Python does not load the ASan runtime)")
+else()
+  set(QSHAPE_PYTHON_DEFAULT ON)
+endif()
+option(QSHAPE_PYTHON "Build the Python module qshape into build/python (needs Python 3 and pybind11)"
+       ${QSHAPE_PYTHON_DEFAULT})
+if(QSHAPE_PYTHON)
+  if(NOT (Python3_FOUND AND pybind11_FOUND))
+    message(FATAL_ERROR "QSHAPE_PYTHON=ON needs Python 3 with its headers and pybind11 (Debian: python3-dev pybind11-dev)")
+  endif()
+  # The extension links the static library into a shared object. Without
+  # semantic interposition the library's code is compiled as it is without PIC.
+  set_target_properties(qshape PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(qshape PRIVATE -fno-semantic-interposition)
+endif()
+
 if(QSHAPE_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(QSHAPE_PYTHON)
+  add_subdirectory(python)
 endif()
 if(QSHAPE_BENCH)
   add_subdirectory(bench)

@@ -1,0 +1,17 @@
+"""qshape from Python: its environment batches, shaping potentials and results files.
+
+    make_vec(task, num_envs, seed=0, precision="float", threads=1, tasks=None) -> VecEnv
+        a batch of environments stepped in C++, with Gymnasium's vector API
+        (same-step autoreset: Gymnasium 1.x AutoresetMode.SAME_STEP)
+    Potential(run_file, z_file, target_task, kind="z", seed=0, tasks=None)
+        the shaping potential of a trained source: .phi(obs[, torques])
+    read_results(path) -> (runs, curves)
+        a results file of `qshape experiment` as two pandas DataFrames
+
+The reference is docs/python.md.
+"""
+
+from ._qshape import Potential, VecEnv, __version__, make_vec, task_names
+from .results import parse_method, read_results
+
+__all__ = ["Potential", "VecEnv", "__version__", "make_vec", "parse_method", "read_results", "task_names"]
