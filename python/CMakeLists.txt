@@ -28,3 +28,21 @@ set(QSHAPE_PYTHON_INSTALL_DIR
 install(TARGETS _qshape LIBRARY DESTINATION ${QSHAPE_PYTHON_INSTALL_DIR}/qshape)
 install(FILES ${QSHAPE_PYTHON_PACKAGE} DESTINATION ${QSHAPE_PYTHON_INSTALL_DIR}/qshape)
 
+if(QSHAPE_TESTS)
+  # The C++ side of the bit-for-bit comparisons: steps a batch from the
+  # library directly and writes every column (python/tests/vec_trace.cpp).
+  add_executable(qshape_vec_trace ${CMAKE_CURRENT_SOURCE_DIR}/tests/vec_trace.cpp)
+  target_link_libraries(qshape_vec_trace PRIVATE qshape::qshape qshape_flags)
+  set_target_properties(qshape_vec_trace PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${QSHAPE_PYTHON_BUILD_DIR})
+
+  # One ctest test per python/tests/test_*.py, run with pytest by the
+  # interpreter the module was built for.
+  file(GLOB QSHAPE_PYTHON_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_*.py)
+  foreach(test ${QSHAPE_PYTHON_TESTS})
+    get_filename_component(name ${test} NAME_WE)
+    add_test(NAME python.${name}
+             COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${test})
+    set_tests_properties(python.${name} PROPERTIES ENVIRONMENT
+      "PYTHONPATH=${QSHAPE_PYTHON_BUILD_DIR};PYTHONDONTWRITEBYTECODE=1;QSHAPE_CLI=$<TARGET_FILE:qshape_cli>;QSHAPE_VEC_TRACE=$<TARGET_FILE:qshape_vec_trace>;QSHAPE_DATA_DIR=${PROJECT_SOURCE_DIR}/data")
+  endforeach()
+endif()
