@@ -27,3 +27,28 @@ foreach(source ${QSHAPE_TEST_SOURCES})
     target_precompile_headers(${name} REUSE_FROM ${QSHAPE_TEST_PCH_OWNER})
   endif()
 endforeach()
+
+# The layers (docs/design.md, "Layers"): no include runs up a layer, and no
+# header below io reaches HDF5 or toml++ (tools/check_layers.py reads the
+# include graph) ...
+if(Python3_Interpreter_FOUND)
+  add_test(NAME Layers.NoIncludeRunsUp
+           COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/check_layers.py ${PROJECT_SOURCE_DIR})
+endif()
+# ... and each of those headers compiles alone with neither HDF5's include
+# path nor the library's: one translation unit per header, built with the tests.
+if(NOT QSHAPE_SANITIZE)
+  set(QSHAPE_HEADER_CHECK_SOURCES "")
+  foreach(layer core kernels envs nn transfer agents)
+    file(GLOB headers CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/qshape/${layer}/*.hpp)
+    foreach(header ${headers})
+      get_filename_component(name ${header} NAME_WE)
+      set(source ${CMAKE_CURRENT_BINARY_DIR}/header_check/${layer}_${name}.cpp)
+      file(CONFIGURE OUTPUT ${source} CONTENT "#include \"qshape/${layer}/${name}.hpp\"\n")
+      list(APPEND QSHAPE_HEADER_CHECK_SOURCES ${source})
+    endforeach()
+  endforeach()
+  add_library(qshape_header_check OBJECT ${QSHAPE_HEADER_CHECK_SOURCES})
+  target_include_directories(qshape_header_check PRIVATE ${PROJECT_SOURCE_DIR}/include)
+  target_link_libraries(qshape_header_check PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX qshape_flags)
+endif()
