@@ -85,6 +85,16 @@ set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
 target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
 target_precompile_headers(qshape_cli PRIVATE ${QSHAPE_PCH_HEADERS} <CLI/CLI.hpp>)
 target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli)
+# `qshape --version`: the project version and, in a git checkout, the commit
+# the build was configured at.
+execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} rev-parse --short=12 HEAD
+                OUTPUT_VARIABLE QSHAPE_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+set(QSHAPE_VERSION_TEXT "${PROJECT_VERSION}")
+if(QSHAPE_GIT_COMMIT)
+  string(APPEND QSHAPE_VERSION_TEXT " (git ${QSHAPE_GIT_COMMIT})")
+endif()
+set_property(SOURCE ${PROJECT_SOURCE_DIR}/src/cli/main.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+             QSHAPE_VERSION_TEXT="${QSHAPE_VERSION_TEXT}")
 # `qshape report --png` runs tools/plot_results.py from the source tree.
 target_compile_definitions(qshape_cli PRIVATE QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
 if(QSHAPE_MPI)

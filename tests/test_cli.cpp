@@ -700,6 +700,12 @@ TEST_F(CliTest, IntegersAreWrittenAsUsersWriteThem) {
   EXPECT_EQ(entries(), std::vector<std::string>{"net.h5"});
 }
 
+TEST_F(CliTest, VersionNamesTheProjectVersion) {
+  const CommandResult version = qshape("--version");
+  ASSERT_EQ(version.exit_code, 0) << version.output;
+  EXPECT_EQ(version.output.rfind("qshape 0.", 0), 0u) << version.output;
+}
+
 TEST_F(CliTest, HelpListsTheValidNames) {
   const CommandResult train = qshape("train --help");
   ASSERT_EQ(train.exit_code, 0) << train.output;

@@ -16,6 +16,7 @@ int main(int argc, char** argv) {
   std::signal(SIGXFSZ, SIG_IGN);
   restore_default_signals();
   CLI::App app{"qshape: batched simulation and training for transfer RL across action spaces", "qshape"};
+  app.set_version_flag("--version", "qshape " QSHAPE_VERSION_TEXT);
   app.require_subcommand(1);
   // Before the subcommands, which copy it.
   app.footer("Exit status: 0 done, 1 error, 2 usage error, 3 some runs of a grid failed, 128 + N stopped by "
