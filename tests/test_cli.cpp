@@ -374,6 +374,11 @@ TEST_F(CliTest, EvalPrintsTheStatsOfGreedyEpisodesOfTheStoredNet) {
   EXPECT_LT(mean, max);
   EXPECT_GT(min, -500.0) << "the swing-up policy should reach the goal";
 
+  // One batch of episodes: more than a million is refused before any work.
+  const CommandResult huge = qshape("eval pump.h5 --episodes 1000001");
+  EXPECT_EQ(huge.exit_code, 2) << huge.output;
+  EXPECT_NE(huge.output.find("1000000"), std::string::npos) << huge.output;
+
   // --seed picks another batch; the same seed gives the same line.
   EXPECT_EQ(qshape("eval pump.h5 --episodes 5").output, r.output);
   const CommandResult other = qshape("eval pump.h5 --episodes 7 --seed 12");

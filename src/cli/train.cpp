@@ -310,6 +310,10 @@ void add_train_command(CLI::App& app) {
   cmd->callback([o] { run_train(*o); });
 }
 
+// The most episodes of one evaluation: they run as one batch, and a million
+// environments already hold about 100 MB of columns.
+constexpr std::int64_t kMaxEvalEpisodes = 1'000'000;
+
 void add_eval_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("eval", "Greedy evaluation of a run file's model");
   auto path = std::make_shared<std::string>();
@@ -318,7 +322,7 @@ void add_eval_command(CLI::App& app) {
   auto json_path = std::make_shared<std::string>();
   cmd->add_option("run", *path, "run file written by qshape train")->required();
   cmd->add_option("--episodes", *episodes, "episodes, run as one batch")
-      ->transform(integer_in(1, kInt64Max))
+      ->transform(integer_in(1, kMaxEvalEpisodes))
       ->capture_default_str();
   cmd->add_option("--seed", *seed, "seed of the evaluation batch")
       ->transform(integer_in(0, kUint64Max))
