@@ -680,14 +680,23 @@ TEST_F(CliTest, IntegersAreWrittenAsUsersWriteThem) {
       {"1e", "1e is not an integer"},
       {"0", "must be at least 1, got 0"},
       {"-3", "must be at least 1, got -3"},
-      {"1e19", "must be at most 9223372036854775807, got 1e19"},
-      {"99999999999999999999999", "must be at most 9223372036854775807, got 99999999999999999999999"},
-      {"1e999999999999", "must be at most 9223372036854775807"},
+      // eval's bound is a million episodes (one batch); past int64 is refused the same way, never wrapped.
+      {"1000001", "must be at most 1000000, got 1000001"},
+      {"1e19", "must be at most 1000000, got 1e19"},
+      {"99999999999999999999999", "must be at most 1000000, got 99999999999999999999999"},
+      {"1e999999999999", "must be at most 1000000"},
   };
   for (const auto& [text, message] : refused) {
     const CommandResult r = qshape("eval net.h5 --episodes " + text);
     EXPECT_EQ(r.exit_code, 2) << text << ": " << r.output;
     EXPECT_EQ(r.output.rfind("qshape: error: --episodes: " + message, 0), 0u) << text << ": " << r.output;
+  }
+  // An option bounded by int64 itself refuses what does not fit, never wraps it.
+  for (const std::string text : {"1e19", "99999999999999999999999"}) {
+    const CommandResult r = qshape("train --steps " + text + " --out never.h5");
+    EXPECT_EQ(r.exit_code, 2) << text << ": " << r.output;
+    EXPECT_EQ(r.output.rfind("qshape: error: --steps: must be at most 9223372036854775807, got " + text, 0), 0u)
+        << text << ": " << r.output;
   }
   // Seeds: the whole of uint64, and not one past it; no negative seed.
   const CommandResult max = qshape("eval net.h5 --episodes 1 --json - --seed 18446744073709551615");
