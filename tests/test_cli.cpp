@@ -686,18 +686,17 @@ TEST_F(CliTest, IntegersAreWrittenAsUsersWriteThem) {
       {"99999999999999999999999", "must be at most 1000000, got 99999999999999999999999"},
       {"1e999999999999", "must be at most 1000000"},
   };
-  for (const auto& [text, message] : refused) {
-    const CommandResult r = qshape("eval net.h5 --episodes " + text);
-    EXPECT_EQ(r.exit_code, 2) << text << ": " << r.output;
-    EXPECT_EQ(r.output.rfind("qshape: error: --episodes: " + message, 0), 0u) << text << ": " << r.output;
-  }
+  // `command` is a usage error whose message starts "qshape: error: <option>: <message>".
+  const auto expect_refused = [&](const std::string& command, const std::string& option, const std::string& message) {
+    const CommandResult r = qshape(command);
+    EXPECT_EQ(r.exit_code, 2) << command << ": " << r.output;
+    EXPECT_EQ(r.output.rfind("qshape: error: " + option + ": " + message, 0), 0u) << command << ": " << r.output;
+  };
+  for (const auto& [text, message] : refused) expect_refused("eval net.h5 --episodes " + text, "--episodes", message);
   // An option bounded by int64 itself refuses what does not fit, never wraps it.
-  for (const std::string text : {"1e19", "99999999999999999999999"}) {
-    const CommandResult r = qshape("train --steps " + text + " --out never.h5");
-    EXPECT_EQ(r.exit_code, 2) << text << ": " << r.output;
-    EXPECT_EQ(r.output.rfind("qshape: error: --steps: must be at most 9223372036854775807, got " + text, 0), 0u)
-        << text << ": " << r.output;
-  }
+  for (const std::string text : {"1e19", "99999999999999999999999"})
+    expect_refused("train --steps " + text + " --out never.h5", "--steps",
+                   "must be at most 9223372036854775807, got " + text);
   // Seeds: the whole of uint64, and not one past it; no negative seed.
   const CommandResult max = qshape("eval net.h5 --episodes 1 --json - --seed 18446744073709551615");
   ASSERT_EQ(max.exit_code, 0) << max.output;

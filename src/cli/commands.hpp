@@ -27,8 +27,6 @@ void check_output_path(const std::string& option, const std::string& out);
 // earlier writers of `out` that run no more.
 void check_output(const std::string& option, const std::string& out, const std::vector<std::string>& inputs,
                   bool force);
-// The user-defined tasks of every task file (qshape/io/task_file.hpp).
-std::vector<Task> read_user_tasks(const std::vector<std::string>& files);
 
 void add_verify_golden_command(CLI::App& app);
 void add_bench_command(CLI::App& app);

@@ -17,13 +17,4 @@ void check_output(const std::string& option, const std::string& out, const std::
   remove_stale_temporaries(out);
 }
 
-std::vector<Task> read_user_tasks(const std::vector<std::string>& files) {
-  std::vector<Task> tasks;
-  for (const auto& file : files) {
-    auto more = read_task_file(file);
-    tasks.insert(tasks.end(), more.begin(), more.end());
-  }
-  return tasks;
-}
-
 }  // namespace qshape::cli

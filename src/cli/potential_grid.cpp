@@ -77,7 +77,7 @@ void run_potential(const PotentialOptions& o) {
   std::vector<std::string> inputs{o.model, o.z};
   inputs.insert(inputs.end(), o.task_files.begin(), o.task_files.end());
   check_output("--out", o.out, inputs, o.force);
-  const Task target = find_task(o.task, read_user_tasks(o.task_files));
+  const Task target = find_task(o.task, read_task_files(o.task_files));
   SourceModel source = load_source_model(o.model);
   const ZSet z = load_z_file(o.z);
   ShapingPotential potential(source, z, target);  // refuses a Z of another model, or a task that does not fit

@@ -234,7 +234,7 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
 // errors; the task's list includes the --tasks files' tasks.
 void run_train(TrainOptions o) {
   o.method = method_label(o);
-  const std::vector<Task> user_tasks = read_user_tasks(o.task_files);
+  const std::vector<Task> user_tasks = read_task_files(o.task_files);
   std::vector<std::string> tasks = task_names();
   for (const auto& t : user_tasks) tasks.push_back(t.name);
   if (std::find(tasks.begin(), tasks.end(), o.task) == tasks.end()) throw UsageError(unknown_name("task", o.task, tasks));

@@ -206,4 +206,13 @@ std::vector<Task> parse_task_toml(const std::string& text, const std::string& or
   return tasks_of_document(root, origin);
 }
 
+std::vector<Task> read_task_files(const std::vector<std::string>& paths) {
+  std::vector<Task> tasks;
+  for (const auto& path : paths) {
+    auto more = read_task_file(path);
+    tasks.insert(tasks.end(), more.begin(), more.end());
+  }
+  return tasks;
+}
+
 }  // namespace qshape

@@ -57,13 +57,8 @@ Task resolve_task(const std::string& name, const py::object& tasks) {
     else
       for (const py::handle item : tasks) files.push_back(fspath(item));
   }
-  std::vector<Task> user_tasks;
-  for (const std::string& file : files) {
-    require_file(file, "task file");
-    const std::vector<Task> more = read_task_file(file);
-    user_tasks.insert(user_tasks.end(), more.begin(), more.end());
-  }
-  return find_task(name, user_tasks);
+  for (const std::string& file : files) require_file(file, "task file");
+  return find_task(name, read_task_files(files));
 }
 
 namespace {

@@ -27,5 +27,7 @@ namespace qshape {
 std::vector<Task> read_task_file(const std::string& path);
 // The same from TOML text; `origin` stands for the file name in messages.
 std::vector<Task> parse_task_toml(const std::string& text, const std::string& origin);
+// Every task of every file in `paths`, in order; throws as read_task_file does.
+std::vector<Task> read_task_files(const std::vector<std::string>& paths);
 
 }  // namespace qshape
