@@ -304,6 +304,38 @@ TEST_F(CliTest, TrainWritesARunFileThatH5pyAndQshapeReadAlike) {
   }
 }
 
+// A trained source stores its Adam state; --direct-optimizer carry (or the
+// label option) starts the target from it and the run file says so.
+TEST_F(CliTest, DirectCarryStartsFromTheSourcesStoredOptimiser) {
+  ASSERT_EQ(qshape("train " + kTrainSmall + " --quiet --out src.h5").exit_code, 0);
+  {
+    const auto f = h5::File::open(file("src.h5"));
+    EXPECT_EQ(f.root().open_group("optimizer/q_network").attr_int("step"), f.root().attr_int("updates"));
+  }
+  const std::string target = "train " + kTrainSmall + " --quiet --task acrobot-expanded --source src.h5 ";
+  const CommandResult carry = qshape(target + "--method direct --direct-optimizer carry --out carry.h5");
+  ASSERT_EQ(carry.exit_code, 0) << carry.output;
+  ASSERT_EQ(qshape(target + "--method direct:carry --out label.h5").exit_code, 0);
+  ASSERT_EQ(qshape(target + "--method direct --out fresh.h5").exit_code, 0);
+  const auto carried = h5::File::open(file("carry.h5")), fresh = h5::File::open(file("fresh.h5"));
+  EXPECT_EQ(carried.root().attr_string("method"), "direct:carry");
+  EXPECT_EQ(carried.root().attr_string("direct_optimizer"), "carry");
+  EXPECT_EQ(fresh.root().attr_string("direct_optimizer"), "fresh");
+  const auto src = h5::File::open(file("src.h5"));
+  EXPECT_EQ(carried.root().open_group("optimizer/q_network").attr_int("step"),
+            src.root().attr_int("updates") + carried.root().attr_int("updates"));
+  EXPECT_EQ(fresh.root().open_group("optimizer/q_network").attr_int("step"), fresh.root().attr_int("updates"));
+  EXPECT_EQ(load_run_model(file("carry.h5").string(), "q_network").net.parameters(),
+            load_run_model(file("label.h5").string(), "q_network").net.parameters());
+  EXPECT_NE(load_run_model(file("carry.h5").string(), "q_network").net.parameters(),
+            load_run_model(file("fresh.h5").string(), "q_network").net.parameters());
+  const CommandResult scratch = qshape("train --steps 100 --quiet --direct-optimizer carry --out x.h5");
+  EXPECT_EQ(scratch.exit_code, 2);
+  EXPECT_NE(scratch.output.find("--direct-optimizer applies to direct and direct+shaping, not scratch"),
+            std::string::npos)
+      << scratch.output;
+}
+
 TEST_F(CliTest, CheckRunFileRejectsWhatBreaksTheLayout) {
   REQUIRE_H5PY();
   ASSERT_EQ(qshape("train " + kTrainSmall + " --out run.h5").exit_code, 0);

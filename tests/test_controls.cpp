@@ -127,6 +127,10 @@ TEST(MethodLabels, CanonicalLabelsRoundTripInAnyOptionOrder) {
   EXPECT_EQ(parse_method("shaping:z:zero").label(), "shaping");  // defaults are left out
   EXPECT_EQ(parse_method("shaping:keep:shuffled").label(), "shaping:shuffled:keep");
   EXPECT_EQ(parse_method("direct+shaping:source-value").label(), "direct+shaping:source-value");
+  EXPECT_EQ(parse_method("direct:fresh").label(), "direct");
+  EXPECT_EQ(parse_method("direct+shaping:carry:keep:constant").label(), "direct+shaping:constant:keep:carry");
+  EXPECT_EQ(parse_method("direct:carry").optimizer, DirectOptimizer::Carry);
+  EXPECT_EQ(parse_method("direct").optimizer, DirectOptimizer::Fresh);
   const MethodSpec spec = parse_method("shaping:random-embedding:keep");
   EXPECT_EQ(spec.method, Method::Shaping);
   EXPECT_EQ(spec.potential, PotentialKind::RandomEmbedding);
@@ -138,6 +142,9 @@ TEST(MethodLabels, RefuseOptionsThatDoNotApplyOrRepeat) {
   expect_error<std::invalid_argument>([] { parse_method("scratch:shuffled"); },
                                       {"'shuffled' is a potential; only shaping methods take one"});
   expect_error<std::invalid_argument>([] { parse_method("direct:keep"); }, {"only shaping methods"});
+  expect_error<std::invalid_argument>([] { parse_method("shaping:carry"); },
+                                      {"'carry' is a direct optimiser", "start from the source weights"});
+  expect_error<std::invalid_argument>([] { parse_method("direct:carry:fresh"); }, {"gives the direct optimiser twice"});
   expect_error<std::invalid_argument>([] { parse_method("shaping:constant:shuffled"); }, {"gives the potential twice"});
   expect_error<std::invalid_argument>([] { parse_method("shaping:shufled"); },
                                       {"unknown option 'shufled'", "constant, shuffled, random-embedding"});

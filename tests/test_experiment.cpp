@@ -739,5 +739,58 @@ TEST(RunShare, AShareOutsideTheCountIsRefused) {
   expect_error<std::invalid_argument>([&] { run_experiment(grid, 1, {}, {}, RunShare{0, 0}); }, {"run share 0 of 0"});
 }
 
+// direct:carry in a grid: the target starts from the source's Adam state, so
+// it differs from direct; the state survives the source's checkpoint (a
+// resumed grid reruns the carry target from the reloaded source and gets the
+// same network), and the results file names the optimiser.
+TEST(ExperimentCarry, TheSourcesOptimiserStateSurvivesItsCheckpoint) {
+  const fs::path dir = fs::temp_directory_path() / ("qshape_test_carry_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const GridConfig grid = parse_grid_config(R"([grid]
+name = "carry"
+seeds = 1
+[evaluation]
+eval_freq = 0
+eval_episodes = 1
+[z]
+episodes = 1
+[[cell]]
+algo = "dqn"
+source_task = "acrobot"
+target_task = "acrobot-expanded"
+preset = "zoo"
+source_steps = 1500
+target_steps = 1000
+methods = ["direct", "direct:carry"]
+[cell.overrides]
+net_arch = [16]
+learning_starts = 200
+)",
+                                            "carry.toml");
+  std::size_t direct = grid.runs.size(), carry = grid.runs.size();
+  for (std::size_t i = 0; i < grid.runs.size(); ++i) {
+    if (grid.runs[i].method == "direct") direct = i;
+    if (grid.runs[i].method == "direct:carry") carry = i;
+  }
+  ASSERT_LT(direct, grid.runs.size());
+  ASSERT_LT(carry, grid.runs.size());
+  const auto first = run_experiment(grid, 1, {}, dir / "ckpt");
+  for (const auto& outcome : first) ASSERT_EQ(outcome.status, RunOutcome::Status::Complete) << outcome.message;
+  EXPECT_NE(first[carry].model_hash, first[direct].model_hash);
+
+  fs::remove(dir / "ckpt" / ("run_" + std::to_string(carry) + ".h5"));
+  const auto resumed = run_experiment(grid, 1, {}, dir / "ckpt");
+  EXPECT_TRUE(resumed[grid.runs[carry].source_run].resumed);
+  EXPECT_FALSE(resumed[carry].resumed);
+  EXPECT_EQ(resumed[carry].model_hash, first[carry].model_hash);
+
+  write_experiment_results((dir / "results.h5").string(), grid, first);
+  const auto file = h5::File::open(dir / "results.h5");
+  EXPECT_EQ(file.root().open_group("runs/" + std::to_string(carry)).attr_string("direct_optimizer"), "carry");
+  EXPECT_EQ(file.root().open_group("runs/" + std::to_string(direct)).attr_string("direct_optimizer"), "fresh");
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace qshape

@@ -613,13 +613,20 @@ TEST(Adam, StateRoundTripContinuesIdentically) {
   for (int t = 0; t < 3; ++t) a.step(p, random_matrix<float>(40, 1, 132 + t));
   p2 = p;
   qshape::Adam<float> b(40, {.lr = 1e-2});
-  b.set_state(a.first_moment(), a.second_moment(), a.step_count());
+  b.set_state(a.state());
+  EXPECT_EQ(b.step_count(), 3);
   const Eigen::VectorXf g = random_matrix<float>(40, 1, 140);
   a.step(p, g);
   b.step(p2, g);
   EXPECT_EQ(p, p2);
-  EXPECT_THROW(b.set_state(Eigen::VectorXf(3), Eigen::VectorXf(40), 1), std::invalid_argument);
-  EXPECT_THROW(b.set_state(a.first_moment(), a.second_moment(), -1), std::invalid_argument);
+  const Eigen::VectorXf m = a.first_moment(), v = a.second_moment();
+  EXPECT_THROW(b.set_state({Eigen::VectorXf(3), v, 1}), std::invalid_argument);
+  EXPECT_THROW(b.set_state({m, v, -1}), std::invalid_argument);
+  Eigen::VectorXf bad = v;
+  bad[7] = std::nanf("");
+  EXPECT_THROW(b.set_state({m, bad, 1}), std::invalid_argument);
+  bad[7] = -1e-9f;  // a second moment is a mean of squares
+  EXPECT_THROW(b.set_state({m, bad, 1}), std::invalid_argument);
 }
 
 TEST(Adam, RejectsBadOptionsAndSizes) {

@@ -39,7 +39,8 @@ SourceModel in_memory_source(const std::string& algo, const std::string& task, M
                      .actor = std::move(actor),
                      .critics = {},
                      .model_hash = {},
-                     .unit_map = std::nullopt};
+                     .unit_map = std::nullopt,
+                     .optimizers = {}};
   source.model_hash = network_hash(source.embedding_net);
   if (source.actor) source.unit_map.emplace(source.task);
   return source;

@@ -9,7 +9,10 @@
 #include <cmath>
 #include <fstream>
 
+#include "qshape/agents/actor_critic.hpp"
+#include "qshape/agents/dqn.hpp"
 #include "qshape/transfer/direct_transfer.hpp"
+#include "qshape/transfer/transfer.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/core/rng.hpp"
 #include "qshape/io/run_file.hpp"
@@ -341,6 +344,100 @@ TEST(MakeTask, ValidatesTheSpaceAgainstTheFamily) {
   EXPECT_DOUBLE_EQ(pendulum_torque_limit(), 2.0);
 }
 
+// ---- direct:carry: the source's optimiser state ------------------------------------
+
+// An Adam state of net's shape with distinct entries (v >= 0).
+AdamState<float> distinct_state(const Mlp<float>& net, std::int64_t step) {
+  const Eigen::Index n = net.parameter_count();
+  AdamState<float> state{Eigen::VectorXf(n), Eigen::VectorXf(n), step};
+  for (Eigen::Index i = 0; i < n; ++i) {
+    state.first_moment[i] = 0.001f * static_cast<float>(i) - 0.5f;
+    state.second_moment[i] = 0.0001f * static_cast<float>(i + 1);
+  }
+  return state;
+}
+
+TEST(DirectOptimizer, DqnMomentsFollowTheOutputRowsAndFreshRowsStartAtZero) {
+  const Mlp<float> source = random_net({6, 8, 3}, 41);
+  const AdamState<float> state = distinct_state(source, 1234);
+  const ActionSpace from = ActionSpace::discrete({-1, 0, 1}), to = ActionSpace::discrete({1, 0.5, -1});
+  const AdamState<float> mapped = direct_q_optimizer(source, state, from, to);
+  EXPECT_EQ(mapped.step_count, 1234);
+  const Mlp<float> m_source(source.sizes(), state.first_moment), v_source(source.sizes(), state.second_moment);
+  const Mlp<float> m(source.sizes(), mapped.first_moment), v(source.sizes(), mapped.second_moment);
+  expect_hidden_layers_identical(m, m_source);
+  expect_hidden_layers_identical(v, v_source);
+  // Target row 0 is torque 1 (source row 2), row 2 is torque -1 (source row 0), row 1 (0.5) is fresh.
+  EXPECT_TRUE(identical(m.weight(1).row(0), m_source.weight(1).row(2)));
+  EXPECT_TRUE(identical(v.weight(1).row(2), v_source.weight(1).row(0)));
+  EXPECT_EQ(m.bias(1)(0), m_source.bias(1)(2));
+  EXPECT_EQ(v.bias(1)(2), v_source.bias(1)(0));
+  EXPECT_TRUE(m.weight(1).row(1).isZero(0) && v.weight(1).row(1).isZero(0));
+  EXPECT_EQ(m.bias(1)(1), 0.0f);
+  EXPECT_EQ(v.bias(1)(1), 0.0f);
+  expect_error<std::invalid_argument>([&] { direct_q_optimizer(random_net({6, 4, 3}, 1), state, from, to); },
+                                      {"the source optimiser state has"});
+}
+
+// A trained source carries its Adam state into the target: the target's
+// step counts continue the source's, and the run differs from a fresh one.
+TEST(DirectOptimizer, CarriedStateContinuesTheSourcesStepCountsInTraining) {
+  DqnConfig c;
+  c.total_timesteps = 1200;
+  c.learning_starts = 200;
+  c.buffer_size = 1200;
+  c.batch_size = 16;
+  c.net_arch = {16};
+  c.target_update_interval = 100;
+  c.eval_freq = 0;
+  c.eval_episodes = 1;
+  const DqnRun source_run = train_dqn(c, task_by_name("acrobot"), 5);
+  const std::int64_t source_steps = source_run.agent->optimizer().step_count();
+  ASSERT_EQ(source_steps, source_run.curves.updates);
+  ASSERT_GT(source_steps, 0);
+  RunInfo info;
+  info.task = "acrobot";
+  info.algo = "dqn";
+  const SourceModel source = SourceModel::from_networks("src", info, task_by_name("acrobot"),
+                                                        {&source_run.agent->q_network()},
+                                                        {source_run.agent->optimizer().state()});
+  const Task target = task_by_name("acrobot-expanded");
+  Transfer carry = make_transfer("direct:carry", target_learner(c), target, &source, nullptr, 6);
+  Transfer fresh = make_transfer("direct", target_learner(c), target, &source, nullptr, 6);
+  const DqnRun carried = train_dqn(c, target, 6, {}, &carry);
+  const DqnRun restarted = train_dqn(c, target, 6, {}, &fresh);
+  EXPECT_EQ(carried.agent->optimizer().step_count(), source_steps + carried.curves.updates);
+  EXPECT_EQ(restarted.agent->optimizer().step_count(), restarted.curves.updates);
+  EXPECT_NE(carried.agent->q_network().parameters(), restarted.agent->q_network().parameters());
+
+  ActorCriticConfig ac = actor_critic_defaults("td3");
+  ac.total_timesteps = 400;
+  ac.buffer_size = 400;
+  ac.learning_starts = 100;
+  ac.batch_size = 16;
+  ac.train_freq = 1;
+  ac.train_freq_unit = "step";
+  ac.gradient_steps = 1;
+  ac.net_arch_actor = {16};
+  ac.net_arch_critic = {16};
+  ac.eval_freq = 0;
+  ac.eval_episodes = 1;
+  const ActorCriticRun td3 = train_actor_critic(ac, task_by_name("pendulum"), 7);
+  info.task = "pendulum";
+  info.algo = "td3";
+  const auto& a = *td3.agent;
+  const SourceModel ac_source = SourceModel::from_networks(
+      "src", info, task_by_name("pendulum"), {&a.actor(), &a.critic(0), &a.critic(1)},
+      {a.actor_optimizer().state(), a.critic_optimizer(0).state(), a.critic_optimizer(1).state()});
+  Transfer ac_carry = make_transfer("direct:carry", target_learner(ac), task_by_name("pendulum-restricted"),
+                                    &ac_source, nullptr, 8);
+  const ActorCriticRun target_run = train_actor_critic(ac, task_by_name("pendulum-restricted"), 8, {}, &ac_carry);
+  const auto& t = *target_run.agent;
+  for (std::size_t i = 0; i < 2; ++i)
+    EXPECT_EQ(t.critic_optimizer(i).step_count(), a.critic_optimizer(i).step_count() + target_run.curves.updates);
+  EXPECT_EQ(t.actor_optimizer().step_count(), a.actor_optimizer().step_count() + target_run.curves.updates / 2);
+}
+
 // ---- The task in run files ------------------------------------------------------
 
 class RunTaskTest : public testing::TempDirTest {
@@ -431,6 +528,56 @@ TEST_F(RunTaskTest, WritingRefusesAMismatchedOrUnknownTask) {
       [&] { write_run_file(file("b.h5").string(), info, curves(), {{"q_network", &q}}, nullptr); },
       {"unknown task 'my-task'"});
   EXPECT_EQ(entries(), std::vector<std::string>{});
+}
+
+TEST_F(RunTaskTest, OptimiserStatesRoundTripAndCarryNeedsThem) {
+  const Mlp<float> actor = random_net({3, 8, 1}, 42), c0 = random_net({4, 8, 1}, 43), c1 = random_net({4, 8, 1}, 44);
+  RunInfo info;
+  info.task = "pendulum";
+  info.algo = "td3";
+  info.method = "scratch";
+  const std::vector<AdamState<float>> states{distinct_state(actor, 7), distinct_state(c0, 8), distinct_state(c1, 9)};
+  const std::vector<std::pair<std::string, const Mlp<float>*>> nets{
+      {"actor", &actor}, {"critic_0", &c0}, {"critic_1", &c1}};
+  write_run_file(file("with.h5").string(), info, curves(), nets, nullptr, states);
+  const SourceModel source = load_source_model(file("with.h5").string());
+  ASSERT_EQ(source.optimizers.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    EXPECT_TRUE(identical(source.optimizers[i].first_moment, states[i].first_moment)) << i;
+    EXPECT_TRUE(identical(source.optimizers[i].second_moment, states[i].second_moment)) << i;
+    EXPECT_EQ(source.optimizers[i].step_count, states[i].step_count) << i;
+  }
+  {  // The layout: /optimizer/<network> with attribute step and exp_avg, exp_avg_sq laid out like /model/<network>.
+    const auto f = h5::File::open(file("with.h5"));
+    EXPECT_EQ(f.root().open_group("optimizer/critic_1").attr_int("step"), 9);
+    const auto w = f.root().open_group("optimizer/critic_1/exp_avg_sq").read_2d<float>("layer_0/weight");
+    EXPECT_EQ(w.rows, 8u);
+    EXPECT_EQ(w.cols, 4u);
+  }
+  // A TD3 source for a DDPG target carries the actor's state and critic_0's.
+  const TargetLearner ddpg{.algo = "ddpg", .net_arch = {8}, .net_arch_critic = {8}, .num_critics = 1};
+  const Task target = task_by_name("pendulum-restricted");
+  const Transfer carry = make_transfer("direct:carry", ddpg, target, &source, nullptr, 1);
+  ASSERT_EQ(carry.initial_optimizers.size(), 2u);
+  EXPECT_EQ(carry.initial_optimizers[0].step_count, 7);
+  EXPECT_EQ(carry.initial_optimizers[1].step_count, 8);
+  EXPECT_TRUE(make_transfer("direct", ddpg, target, &source, nullptr, 1).initial_optimizers.empty());
+
+  // Without /optimizer: a fresh optimiser works, carry is refused naming the file.
+  write_run_file(file("without.h5").string(), info, curves(), nets, nullptr);
+  const SourceModel old = load_source_model(file("without.h5").string());
+  EXPECT_TRUE(old.optimizers.empty());
+  EXPECT_NO_THROW(make_transfer("direct", ddpg, target, &old, nullptr, 1));
+  expect_error<std::invalid_argument>([&] { make_transfer("direct:carry", ddpg, target, &old, nullptr, 1); },
+                                      {"without.h5", "holds no optimiser state", "drop ':carry'"});
+
+  // The method attributes name the optimiser.
+  info.method = "direct+shaping:keep:carry";
+  write_run_file(file("carried.h5").string(), info, curves(), nets, nullptr);
+  const auto f = h5::File::open(file("carried.h5"));
+  EXPECT_EQ(f.root().attr_string("direct_optimizer"), "carry");
+  EXPECT_EQ(f.root().attr_string("terminal_potential"), "keep");
+  EXPECT_EQ(h5::File::open(file("without.h5")).root().attr_string("direct_optimizer"), "");
 }
 
 // A run file as written before /task existed: root attributes and /model only.

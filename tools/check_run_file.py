@@ -202,7 +202,8 @@ def check(f, obs):
     require(info["total_steps"] >= 1 and info["updates"] >= 0, "bad total_steps or updates")
     config_text = attr(root, "config", "str")
     info["config"] = tomllib.loads(config_text) if tomllib else None
-    require(set(root.keys()) <= {"model", "curves", "replay", "task"}, f"unexpected members {sorted(root.keys())}")
+    require(set(root.keys()) <= {"model", "optimizer", "curves", "replay", "task"},
+            f"unexpected members {sorted(root.keys())}")
     info["task_definition"] = check_task(group(root, "task"), info["task"]) if "task" in root else None
     require(sorted(group(root, "curves").keys()) == ["eval", "train"], "/curves must hold exactly eval and train")
 
@@ -220,6 +221,21 @@ def check(f, obs):
                           "layer_shapes": [list(w.shape) for w, _ in weights]}
         if name == "q_network":
             q_weights = weights
+    if "optimizer" in root:  # the Adam state of every network, shaped as /model
+        optimizer = group(root, "optimizer")
+        require(sorted(optimizer.keys()) == sorted(model.keys()), "/optimizer does not hold every network of /model")
+        for name in optimizer:
+            state = group(optimizer, name)
+            require(attr(state, "step", "int") >= 0, f"/optimizer/{name}: negative step")
+            require(sorted(state.keys()) == ["exp_avg", "exp_avg_sq"], f"/optimizer/{name} members {sorted(state.keys())}")
+            shapes = networks[name]["layer_shapes"]
+            for moment in ("exp_avg", "exp_avg_sq"):
+                for k, (rows, cols) in enumerate(shapes):
+                    w = dataset(group(state, moment), f"layer_{k}/weight", "float32", (rows, cols))
+                    b = dataset(group(state, moment), f"layer_{k}/bias", "float32", (rows,))
+                    require(np.all(np.isfinite(w)) and np.all(np.isfinite(b)), f"/optimizer/{name}/{moment}: non-finite")
+                    if moment == "exp_avg_sq":
+                        require(np.all(w >= 0) and np.all(b >= 0), f"/optimizer/{name}/exp_avg_sq: negative")
 
     train = group(root, "curves/train")
     require(sorted(train.keys()) == ["end_step", "episode_length", "episode_return", "wall_time"],

@@ -362,7 +362,8 @@ void ActorCriticAgent<Scalar>::enable_shaping(ShapingPotential* potential, doubl
 }
 
 template <class Scalar>
-void ActorCriticAgent<Scalar>::load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics) {
+void ActorCriticAgent<Scalar>::load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics,
+                                            const std::vector<AdamState<float>>& optimizers) {
   const auto copy = [](Mlp<Scalar>& to, const Mlp<float>& from, const std::string& name) {
     if (to.sizes() != from.sizes())
       throw std::invalid_argument("initial " + name + " has other layer sizes than the agent's");
@@ -371,12 +372,22 @@ void ActorCriticAgent<Scalar>::load_weights(const Mlp<float>& actor, const std::
   if (critics.size() != critics_.size())
     throw std::invalid_argument("initial weights have " + std::to_string(critics.size()) + " critics, the agent " +
                                 std::to_string(critics_.size()));
+  if (!optimizers.empty() && optimizers.size() != 1 + critics_.size())
+    throw std::invalid_argument("initial optimiser states: " + std::to_string(optimizers.size()) + " for " +
+                                std::to_string(1 + critics_.size()) + " networks");
   copy(actor_, actor, "actor");
   hard_update(target_actor_, actor_);
   for (std::size_t i = 0; i < critics_.size(); ++i) {
     copy(critics_[i], critics[i], "critic_" + std::to_string(i));
     hard_update(target_critics_[i], critics_[i]);
   }
+  if (optimizers.empty()) return;
+  const auto state = [](const AdamState<float>& s) {
+    return AdamState<Scalar>{s.first_moment.template cast<Scalar>(), s.second_moment.template cast<Scalar>(),
+                             s.step_count};
+  };
+  actor_adam_.set_state(state(optimizers[0]));
+  for (std::size_t i = 0; i < critics_.size(); ++i) critic_adams_[i].set_state(state(optimizers[i + 1]));
 }
 
 template void add_target_policy_noise<float>(Eigen::Ref<ActorCriticMatrix<float>>, double, double, RandomStream&);
@@ -436,7 +447,8 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   auto env = make_env(c.algo, task, n, seed);
   const std::size_t obs_dim = env.kObsDim;
   run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task, seed);
-  if (transfer && transfer->initial_actor) run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics);
+  if (transfer && transfer->initial_actor)
+    run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics, transfer->initial_optimizers);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
   if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale, transfer->spec.terminal);
   // With shaping the buffer caches Phi(s, a); its phi_next column stays 0,

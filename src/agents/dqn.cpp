@@ -230,9 +230,10 @@ void DqnAgent::enable_shaping(double scale, TerminalPotential terminal) {
   shaping_scale_ = scale;
 }
 
-void DqnAgent::load_q_network(const Mlp<float>& q) {
+void DqnAgent::load_q_network(const Mlp<float>& q, const AdamState<float>* optimizer) {
   if (q.sizes() != q_.sizes())
     throw std::invalid_argument("dqn: initial Q-network has other layer sizes than the agent's (net_arch and actions)");
+  if (optimizer) adam_.set_state(*optimizer);
   q_.parameters() = q.parameters();
   target_.parameters() = q.parameters();
 }
@@ -282,7 +283,9 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   const std::size_t obs_dim = env.kObsDim;
   const std::size_t num_actions = task.action_space.num_actions();
   run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
-  if (transfer && transfer->initial_q) run.agent->load_q_network(*transfer->initial_q);
+  if (transfer && transfer->initial_q)
+    run.agent->load_q_network(*transfer->initial_q,
+                              transfer->initial_optimizers.empty() ? nullptr : &transfer->initial_optimizers[0]);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
   if (potential) {
     if (potential->takes_action())

@@ -36,6 +36,7 @@ struct TrainOptions {
   std::string method = "scratch";  // a method label (method.hpp)
   std::string potential;           // --potential, over the label's
   std::string terminal_potential;  // --terminal-potential, over the label's
+  std::string direct_optimizer;    // --direct-optimizer, over the label's
   std::string source;  // source run file, for every method but scratch
   std::string z;       // Z file, for the shaping methods
   std::string config_file;
@@ -117,13 +118,17 @@ void print_start(const TrainOptions& o, const Task& task, std::int64_t total_tim
                static_cast<long long>(total_timesteps));
 }
 
-// The method's label: --method with --potential and --terminal-potential applied.
+// The method's label: --method with --potential, --terminal-potential and --direct-optimizer applied.
 std::string method_label(const TrainOptions& o) {
   MethodSpec spec = parse_method(o.method);
   if ((!o.potential.empty() || !o.terminal_potential.empty()) && !spec.uses_shaping())
-    throw std::invalid_argument("--potential and --terminal-potential apply to shaping methods, not " + o.method);
+    throw UsageError("--potential and --terminal-potential apply to shaping methods, not " + o.method);
+  if (!o.direct_optimizer.empty() && !spec.uses_source_weights())
+    throw UsageError("--direct-optimizer applies to direct and direct+shaping, not " + o.method);
   if (!o.potential.empty()) spec.potential = potential_by_name(o.potential);
   if (!o.terminal_potential.empty()) spec.terminal = terminal_potential_by_name(o.terminal_potential);
+  if (!o.direct_optimizer.empty())
+    spec.optimizer = o.direct_optimizer == "carry" ? DirectOptimizer::Carry : DirectOptimizer::Fresh;
   return spec.label();
 }
 
@@ -205,7 +210,7 @@ void train_dqn_run(const TrainOptions& o, const Task& task) {
   bar.reset();
   const RunInfo info = run_info(o, task, transfer, DqnConfig::schema().to_toml(config));
   write_run_file(o.out, info, task, run.curves, {{"q_network", &run.agent->q_network()}},
-                 o.save_replay ? run.buffer.get() : nullptr);
+                 o.save_replay ? run.buffer.get() : nullptr, {run.agent->optimizer().state()});
   print_summary(o, task, run.curves, json);
 }
 
@@ -225,8 +230,12 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   std::vector<std::string> names{"actor"};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
   std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
-  for (std::size_t i = 0; i < run.agent->num_critics(); ++i) networks.push_back({names[i + 1], &run.agent->critic(i)});
-  write_run_file(o.out, info, task, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr);
+  std::vector<AdamState<float>> optimizers{run.agent->actor_optimizer().state()};
+  for (std::size_t i = 0; i < run.agent->num_critics(); ++i) {
+    networks.push_back({names[i + 1], &run.agent->critic(i)});
+    optimizers.push_back(run.agent->critic_optimizer(i).state());
+  }
+  write_run_file(o.out, info, task, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr, optimizers);
   print_summary(o, task, run.curves, json);
 }
 
@@ -294,6 +303,9 @@ void add_train_command(CLI::App& app) {
       ->check(one_of("potential", potential_names()));
   cmd->add_option("--terminal-potential", o->terminal_potential, "Phi at a terminal state: zero (default) or keep")
       ->check(one_of("terminal potential", {"zero", "keep"}));
+  cmd->add_option("--direct-optimizer", o->direct_optimizer,
+                  "Adam state a direct method starts with: fresh (default) or carry (the source's)")
+      ->check(one_of("direct optimizer", {"fresh", "carry"}));
   cmd->add_option("--source", o->source, "source run file (methods direct, shaping, direct+shaping)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--z", o->z, "Z file sampled from the source (qshape sample-z; shaping methods)")

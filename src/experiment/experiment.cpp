@@ -58,13 +58,17 @@ void run_source(const GridConfig& grid, const RunSpec& run, RunOutcome& out) {
     DqnRun trained = train_dqn(*c, task, run.seed);
     out.curves = std::move(trained.curves);
     out.networks.emplace_back("q_network", trained.agent->q_network());
+    out.optimizers.push_back(trained.agent->optimizer().state());
   } else {
     const auto& ac = std::get<ActorCriticConfig>(cell.source_config);
     ActorCriticRun trained = train_actor_critic(ac, task, run.seed);
     out.curves = std::move(trained.curves);
     out.networks.emplace_back("actor", trained.agent->actor());
-    for (std::size_t i = 0; i < trained.agent->num_critics(); ++i)
+    out.optimizers.push_back(trained.agent->actor_optimizer().state());
+    for (std::size_t i = 0; i < trained.agent->num_critics(); ++i) {
       out.networks.emplace_back("critic_" + std::to_string(i), trained.agent->critic(i));
+      out.optimizers.push_back(trained.agent->critic_optimizer(i).state());
+    }
   }
   for (const auto& [name, net] : out.networks) views.push_back(&net);
   const SourceModel source =
@@ -88,7 +92,7 @@ void run_target(const GridConfig& grid, const RunSpec& run, const RunSpec& sourc
     std::vector<const Mlp<float>*> views;
     for (const auto& [name, net] : src.networks) views.push_back(&net);
     source = SourceModel::from_networks(source_run.id, identity(source_run, cell.algo, src.config_toml),
-                                        find_task(source_run.task, grid.user_tasks), views);
+                                        find_task(source_run.task, grid.user_tasks), views, src.optimizers);
   }
   const SourceModel* from = source ? &*source : nullptr;
   const ZSet* z = source ? &*src.z : nullptr;

@@ -49,7 +49,7 @@ struct NotOfThisGrid : std::runtime_error {
 RunOutcome read_checkpoint(const fs::path& path, const GridConfig& grid, std::size_t index) {
   const auto file = h5::File::open(path);
   const auto root = file.root();
-  h5::check_format(root, kCheckpointFormat, 1, kCheckpointFormatVersion);
+  h5::check_format(root, kCheckpointFormat, kCheckpointFormatVersion, kCheckpointFormatVersion);
   const std::string where = path.string() + ": ";
   if (root.attr_string("grid_hash") != text_hash(grid.text))
     throw NotOfThisGrid(where + "a run of another grid (or of an earlier version of this grid file: grid_hash " +
@@ -72,6 +72,11 @@ RunOutcome read_checkpoint(const fs::path& path, const GridConfig& grid, std::si
     // runner creates them in: q_network; actor, critic_0, critic_1.
     for (const auto& name : model.children()) out.networks.emplace_back(name, load_mlp(model.open_group(name)));
     if (out.networks.empty()) throw std::runtime_error(where + "a source run without networks under /model");
+    for (const auto& [name, net] : out.networks) {
+      if (!root.is_group("optimizer/" + name))
+        throw std::runtime_error(where + "no optimiser state /optimizer/" + name + " for network '" + name + "'");
+      out.optimizers.push_back(load_adam_state(root.open_group("optimizer/" + name), net));
+    }
     ZFile z = read_z_file(z_file(path.parent_path(), index).string());
     out.z = std::move(z.z);
     out.z_rollout = std::move(z.rollout);
@@ -113,6 +118,14 @@ void save_run_checkpoint(const fs::path& dir, const GridConfig& grid, std::size_
   if (run.role == RunRole::Source) {
     const auto model = root.create_group("model");
     for (const auto& [name, net] : outcome.networks) save_mlp(model.create_group(name), net);
+    if (outcome.optimizers.size() != outcome.networks.size())
+      throw std::invalid_argument("save_run_checkpoint: source run " + run.id + " has " +
+                                  std::to_string(outcome.optimizers.size()) + " optimiser states for " +
+                                  std::to_string(outcome.networks.size()) + " networks");
+    const auto optimizer = root.create_group("optimizer");
+    for (std::size_t i = 0; i < outcome.networks.size(); ++i)
+      save_adam_state(optimizer.create_group(outcome.networks[i].first), outcome.networks[i].second,
+                      outcome.optimizers[i]);
   }
   writer.commit();
 }

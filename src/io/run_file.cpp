@@ -52,14 +52,10 @@ Task load_task(const h5::Group& group) {
 
 }  // namespace
 
-void save_mlp(const h5::Group& group, const Mlp<float>& net) {
-  std::vector<std::int64_t> sizes(net.sizes().begin(), net.sizes().end());
-  group.set_attr_ints("layer_sizes", sizes);
-  group.set_attr_string("hidden_activation", "relu");
-  group.set_attr_string("output_activation", "linear");
-  // Index of the activation that is the embedding: the last hidden layer,
-  // i.e. the output of Linear layer num_layers - 2 after its ReLU.
-  group.set_attr_int("embedding_layer", net.num_layers() - 2);
+namespace {
+
+// layer_<k>/weight (out, in) and layer_<k>/bias (out,) of every Linear layer of net.
+void write_layer_arrays(const h5::Group& group, const Mlp<float>& net) {
   for (int k = 0; k < net.num_layers(); ++k) {
     const auto layer = group.create_group(layer_name(k));
     const RowMajorMatrix w = net.weight(k);  // (out, in), row-major as HDF5 stores it
@@ -68,6 +64,34 @@ void save_mlp(const h5::Group& group, const Mlp<float>& net) {
     const auto b = net.bias(k);
     layer.write<float>("bias", {b.data(), static_cast<std::size_t>(b.size())});
   }
+}
+
+// Reads what write_layer_arrays wrote into net (whose sizes say the shapes); throws on non-finite values.
+void read_layer_arrays(const h5::Group& group, Mlp<float>& net) {
+  const auto& sizes = net.sizes();
+  for (int k = 0; k < net.num_layers(); ++k) {
+    const auto out = static_cast<std::size_t>(sizes[k + 1]), in = static_cast<std::size_t>(sizes[k]);
+    RowMajorMatrix w(out, in);
+    group.read_into<float>(layer_name(k) + "/weight", {w.data(), out * in}, {out, in});
+    net.weight(k) = w;
+    auto b = net.bias(k);
+    group.read_into<float>(layer_name(k) + "/bias", {b.data(), out}, {out});
+    if (!w.allFinite() || !b.allFinite())
+      throw std::runtime_error(group.describe() + ": " + layer_name(k) + " holds non-finite values (NaN or inf)");
+  }
+}
+
+}  // namespace
+
+void save_mlp(const h5::Group& group, const Mlp<float>& net) {
+  std::vector<std::int64_t> sizes(net.sizes().begin(), net.sizes().end());
+  group.set_attr_ints("layer_sizes", sizes);
+  group.set_attr_string("hidden_activation", "relu");
+  group.set_attr_string("output_activation", "linear");
+  // Index of the activation that is the embedding: the last hidden layer,
+  // i.e. the output of Linear layer num_layers - 2 after its ReLU.
+  group.set_attr_int("embedding_layer", net.num_layers() - 2);
+  write_layer_arrays(group, net);
 }
 
 Mlp<float> load_mlp(const h5::Group& group) {
@@ -87,17 +111,31 @@ Mlp<float> load_mlp(const h5::Group& group) {
                                std::to_string(sizes[k] * sizes[k + 1]) + " weights, more than " +
                                std::to_string(kMaxWeights));
   Mlp<float> net(sizes);
-  for (int k = 0; k < net.num_layers(); ++k) {
-    const auto out = static_cast<std::size_t>(sizes[k + 1]), in = static_cast<std::size_t>(sizes[k]);
-    RowMajorMatrix w(out, in);
-    group.read_into<float>(layer_name(k) + "/weight", {w.data(), out * in}, {out, in});
-    net.weight(k) = w;
-    auto b = net.bias(k);
-    group.read_into<float>(layer_name(k) + "/bias", {b.data(), out}, {out});
-    if (!w.allFinite() || !b.allFinite())
-      throw std::runtime_error(group.describe() + ": " + layer_name(k) + " holds non-finite weights (NaN or inf)");
-  }
+  read_layer_arrays(group, net);
   return net;
+}
+
+void save_adam_state(const h5::Group& group, const Mlp<float>& net, const AdamState<float>& state) {
+  if (state.first_moment.size() != net.parameters().size() || state.second_moment.size() != net.parameters().size())
+    throw std::invalid_argument("save_adam_state " + group.describe() + ": the moments do not fit the network");
+  group.set_attr_int("step", state.step_count);
+  write_layer_arrays(group.create_group("exp_avg"), Mlp<float>(net.sizes(), state.first_moment));
+  write_layer_arrays(group.create_group("exp_avg_sq"), Mlp<float>(net.sizes(), state.second_moment));
+}
+
+AdamState<float> load_adam_state(const h5::Group& group, const Mlp<float>& net) {
+  AdamState<float> state;
+  state.step_count = group.attr_int("step");
+  if (state.step_count < 0)
+    throw std::runtime_error(group.describe() + ": step is " + std::to_string(state.step_count) + ", must be >= 0");
+  Mlp<float> arena(net.sizes());
+  read_layer_arrays(group.open_group("exp_avg"), arena);
+  state.first_moment = arena.parameters();
+  read_layer_arrays(group.open_group("exp_avg_sq"), arena);
+  if ((arena.parameters().array() < 0).any())
+    throw std::runtime_error(group.describe() + ": exp_avg_sq holds negative values");
+  state.second_moment = arena.parameters();
+  return state;
 }
 
 void write_run_curves(const h5::Group& run, const TrainCurves& curves) {
@@ -166,19 +204,21 @@ void write_method_attributes(const h5::Group& group, const std::string& method_l
   group.set_attr_string("base_method", method_name(method.method));
   group.set_attr_string("potential", method.uses_shaping() ? potential_name(method.potential) : "");
   group.set_attr_string("terminal_potential", method.uses_shaping() ? terminal_potential_name(method.terminal) : "");
-  // Direct methods start a fresh optimiser (Stable-Baselines3's load would restore the source's).
-  group.set_attr_string("direct_optimizer", method.uses_source_weights() ? "fresh" : "");
+  group.set_attr_string("direct_optimizer", method.uses_source_weights() ? direct_optimizer_name(method.optimizer) : "");
 }
 
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
-                    const ReplayBuffer* replay) {
-  write_run_file(path, info, task_by_name(info.task), curves, networks, replay);
+                    const ReplayBuffer* replay, const std::vector<AdamState<float>>& optimizers) {
+  write_run_file(path, info, task_by_name(info.task), curves, networks, replay, optimizers);
 }
 
 void write_run_file(const std::string& path, const RunInfo& info, const Task& task, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
-                    const ReplayBuffer* replay) {
+                    const ReplayBuffer* replay, const std::vector<AdamState<float>>& optimizers) {
+  if (!optimizers.empty() && optimizers.size() != networks.size())
+    throw std::invalid_argument("write_run_file " + path + ": " + std::to_string(optimizers.size()) +
+                                " optimiser states for " + std::to_string(networks.size()) + " networks");
   if (task.name != info.task)
     throw std::invalid_argument("write_run_file " + path + ": run info names task '" + info.task +
                                 "', the task definition is '" + task.name + "'");
@@ -200,6 +240,11 @@ void write_run_file(const std::string& path, const RunInfo& info, const Task& ta
 
   const auto model = root.create_group("model");
   for (const auto& [name, net] : networks) save_mlp(model.create_group(name), *net);
+  if (!optimizers.empty()) {
+    const auto optimizer = root.create_group("optimizer");
+    for (std::size_t i = 0; i < networks.size(); ++i)
+      save_adam_state(optimizer.create_group(networks[i].first), *networks[i].second, optimizers[i]);
+  }
 
   write_run_curves(root, curves);
 
@@ -282,19 +327,31 @@ SourceModel load_source_model(const std::string& run_path) {
                              ", whose critics read torques in N m; sources now read scaled actions in [-1, 1] "
                              "(SB3's units): retrain the source with this qshape");
   Task task = read_run_task(run_path);
-  std::vector<Mlp<float>> nets;
+  std::vector<std::string> names;
   if (info.algo == "dqn") {
-    nets.push_back(load_run_model(run_path, "q_network").net);
+    names = {"q_network"};
   } else if (info.algo == "td3" || info.algo == "ddpg") {
-    nets.push_back(load_run_model(run_path, "actor").net);
-    for (std::size_t i = 0; i < (info.algo == "td3" ? 2u : 1u); ++i)
-      nets.push_back(load_run_model(run_path, "critic_" + std::to_string(i)).net);
+    names = {"actor"};
+    for (std::size_t i = 0; i < (info.algo == "td3" ? 2u : 1u); ++i) names.push_back("critic_" + std::to_string(i));
   } else {
     throw std::runtime_error(run_path + ": unknown algo '" + info.algo + "' (known: dqn, td3, ddpg)");
   }
+  std::vector<Mlp<float>> nets;
+  for (const auto& name : names) nets.push_back(load_run_model(run_path, name).net);
+  // /optimizer is optional (written since direct:carry); if present, it holds every network's state.
+  std::vector<AdamState<float>> optimizers;
+  const auto file = h5::File::open(run_path);
+  const auto root = file.root();
+  if (root.is_group("optimizer")) {
+    for (std::size_t i = 0; i < names.size(); ++i) {
+      if (!root.is_group("optimizer/" + names[i]))
+        throw std::runtime_error(run_path + ": /optimizer has no state for network '" + names[i] + "'");
+      optimizers.push_back(load_adam_state(root.open_group("optimizer/" + names[i]), nets[i]));
+    }
+  }
   std::vector<const Mlp<float>*> views;
   for (const auto& net : nets) views.push_back(&net);
-  return SourceModel::from_networks(run_path, std::move(info), std::move(task), views);
+  return SourceModel::from_networks(run_path, std::move(info), std::move(task), views, std::move(optimizers));
 }
 
 }  // namespace qshape

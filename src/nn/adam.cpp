@@ -80,19 +80,22 @@ void Adam<Scalar>::set_learning_rate(double lr) {
 }
 
 template <class Scalar>
-void Adam<Scalar>::set_state(const Eigen::Ref<const Vector>& first_moment,
-                             const Eigen::Ref<const Vector>& second_moment, std::int64_t step_count) {
-  if (first_moment.size() != parameter_count() || second_moment.size() != parameter_count()) {
-    throw std::invalid_argument("Adam: restored moments have " + std::to_string(first_moment.size()) + " and " +
-                                std::to_string(second_moment.size()) + " entries, expected " +
-                                std::to_string(parameter_count()));
+void Adam<Scalar>::set_state(const AdamState<Scalar>& state) {
+  const auto& m = state.first_moment;
+  const auto& v = state.second_moment;
+  if (m.size() != parameter_count() || v.size() != parameter_count()) {
+    throw std::invalid_argument("Adam: restored moments have " + std::to_string(m.size()) + " and " +
+                                std::to_string(v.size()) + " entries, expected " + std::to_string(parameter_count()));
   }
-  if (step_count < 0) {
-    throw std::invalid_argument("Adam: restored step count " + std::to_string(step_count) + " is negative");
+  if (state.step_count < 0) {
+    throw std::invalid_argument("Adam: restored step count " + std::to_string(state.step_count) + " is negative");
   }
-  m_ = first_moment;
-  v_ = second_moment;
-  t_ = step_count;
+  if (!m.allFinite() || !v.allFinite() || (v.array() < 0).any()) {
+    throw std::invalid_argument("Adam: restored moments hold non-finite values or a negative second moment");
+  }
+  m_ = m;
+  v_ = v;
+  t_ = state.step_count;
 }
 
 template class Adam<float>;

@@ -62,6 +62,14 @@ Mlp<Scalar>::Mlp(std::vector<Eigen::Index> sizes, RandomStream& rng) : Mlp(std::
 }
 
 template <class Scalar>
+Mlp<Scalar>::Mlp(std::vector<Eigen::Index> sizes, const Eigen::Ref<const Vector>& parameters) : Mlp(std::move(sizes)) {
+  if (parameters.size() != parameter_count())
+    throw std::invalid_argument("Mlp: " + std::to_string(parameters.size()) + " parameters for an arena of " +
+                                std::to_string(parameter_count()));
+  params_ = parameters;
+}
+
+template <class Scalar>
 void Mlp<Scalar>::reset_parameters(RandomStream& rng) {
   for (const Layer& ly : layers_) {
     // kaiming_uniform_(a = sqrt(5)) gives the weights the same bound as the bias.

@@ -69,8 +69,12 @@ std::vector<long long> direct_row_map(const ActionSpace& source, const ActionSpa
   return rows;
 }
 
-Mlp<float> direct_q_network(const Mlp<float>& source_q, const ActionSpace& source, const ActionSpace& target,
-                            std::uint64_t seed) {
+namespace {
+
+// source_q with its output rows rearranged per direct_row_map; fresh_row(w, b, k) fills target row k that has no source row.
+template <class FreshRow>
+Mlp<float> map_output_rows(const Mlp<float>& source_q, const ActionSpace& source, const ActionSpace& target,
+                           FreshRow fresh_row) {
   const auto rows = direct_row_map(source, target);
   if (source_q.output_size() != static_cast<Eigen::Index>(source.num_actions()))
     throw std::invalid_argument("direct: the source Q-network " + sizes_text(source_q.sizes()) + " has " +
@@ -87,8 +91,6 @@ Mlp<float> direct_q_network(const Mlp<float>& source_q, const ActionSpace& sourc
     q.weight(l) = source_q.weight(l);
     q.bias(l) = source_q.bias(l);
   }
-  const Eigen::Index fan_in = sizes[sizes.size() - 2];
-  const double bound = 1.0 / std::sqrt(static_cast<double>(fan_in));
   auto w = q.weight(out);
   auto b = q.bias(out);
   for (std::size_t k = 0; k < rows.size(); ++k) {
@@ -96,13 +98,43 @@ Mlp<float> direct_q_network(const Mlp<float>& source_q, const ActionSpace& sourc
     if (rows[k] >= 0) {
       w.row(r) = source_q.weight(out).row(rows[k]);
       b(r) = source_q.bias(out)(rows[k]);
-      continue;
+    } else {
+      fresh_row(w.row(r), b(r), k);
     }
-    RandomStream rng(stream_key(seed, k, kDirectInitDomain));
-    for (Eigen::Index c = 0; c < fan_in; ++c) w(r, c) = static_cast<float>(rng.next_uniform(-bound, bound));
-    b(r) = static_cast<float>(rng.next_uniform(-bound, bound));
   }
   return q;
+}
+
+}  // namespace
+
+Mlp<float> direct_q_network(const Mlp<float>& source_q, const ActionSpace& source, const ActionSpace& target,
+                            std::uint64_t seed) {
+  const Eigen::Index fan_in = source_q.sizes()[source_q.sizes().size() - 2];
+  const double bound = 1.0 / std::sqrt(static_cast<double>(fan_in));
+  return map_output_rows(source_q, source, target, [&](auto w_row, float& b, std::size_t k) {
+    RandomStream rng(stream_key(seed, k, kDirectInitDomain));
+    for (Eigen::Index c = 0; c < fan_in; ++c) w_row(c) = static_cast<float>(rng.next_uniform(-bound, bound));
+    b = static_cast<float>(rng.next_uniform(-bound, bound));
+  });
+}
+
+AdamState<float> direct_q_optimizer(const Mlp<float>& source_q, const AdamState<float>& state,
+                                    const ActionSpace& source, const ActionSpace& target) {
+  if (state.first_moment.size() != source_q.parameters().size() ||
+      state.second_moment.size() != source_q.parameters().size())
+    throw std::invalid_argument("direct: the source optimiser state has " + std::to_string(state.first_moment.size()) +
+                                " entries, the source Q-network " + std::to_string(source_q.parameters().size()));
+  const auto zero_row = [](auto w_row, float& b, std::size_t) {
+    w_row.setZero();
+    b = 0;
+  };
+  AdamState<float> mapped;
+  mapped.first_moment = map_output_rows(Mlp<float>(source_q.sizes(), state.first_moment), source, target, zero_row)
+                            .parameters();
+  mapped.second_moment = map_output_rows(Mlp<float>(source_q.sizes(), state.second_moment), source, target, zero_row)
+                             .parameters();
+  mapped.step_count = state.step_count;
+  return mapped;
 }
 
 Mlp<float> direct_q_network(const Mlp<float>& source_q, const Task& source, const Task& target, std::uint64_t seed) {

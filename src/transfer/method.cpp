@@ -10,6 +10,7 @@ namespace qshape {
 namespace {
 
 const std::vector<std::string> kTerminalNames{"zero", "keep"};
+const std::vector<std::string> kOptimizerNames{"fresh", "carry"};
 
 // Index of `name` in `names`, or throws naming `what` and the known names.
 std::size_t index_of(const std::string& name, const std::vector<std::string>& names, const std::string& what) {
@@ -33,6 +34,7 @@ const std::vector<std::string>& potential_names() {
 std::string method_name(Method method) { return method_names()[static_cast<std::size_t>(method)]; }
 std::string potential_name(PotentialKind kind) { return potential_names()[static_cast<std::size_t>(kind)]; }
 std::string terminal_potential_name(TerminalPotential t) { return kTerminalNames[static_cast<std::size_t>(t)]; }
+std::string direct_optimizer_name(DirectOptimizer o) { return kOptimizerNames[static_cast<std::size_t>(o)]; }
 
 PotentialKind potential_by_name(const std::string& name) {
   return static_cast<PotentialKind>(index_of(name, potential_names(), "potential"));
@@ -45,6 +47,7 @@ std::string MethodSpec::label() const {
   std::vector<std::string> parts{method_name(method)};
   if (uses_shaping() && potential != PotentialKind::Z) parts.push_back(potential_name(potential));
   if (uses_shaping() && terminal != TerminalPotential::Zero) parts.push_back(terminal_potential_name(terminal));
+  if (uses_source_weights() && optimizer != DirectOptimizer::Fresh) parts.push_back(direct_optimizer_name(optimizer));
   std::string label;
   for (const auto& part : parts) label.append(label.empty() ? "" : ":").append(part);
   return label;
@@ -68,7 +71,7 @@ MethodSpec parse_method(const std::string& label) {
                                 "; known methods: " + joined(names));
   MethodSpec spec;
   spec.method = static_cast<Method>(base - names.begin());
-  bool potential = false, terminal = false;
+  bool potential = false, terminal = false, optimizer = false;
   const auto& potentials = potential_names();
   for (std::size_t i = 1; i < parts.size(); ++i) {
     const std::string& part = parts[i];
@@ -84,9 +87,14 @@ MethodSpec parse_method(const std::string& label) {
       if (!spec.uses_shaping()) fail("'" + part + "' is a terminal potential; only shaping methods take one");
       once(terminal, "terminal potential");
       spec.terminal = terminal_potential_by_name(part);
+    } else if (std::find(kOptimizerNames.begin(), kOptimizerNames.end(), part) != kOptimizerNames.end()) {
+      if (!spec.uses_source_weights())
+        fail("'" + part + "' is a direct optimiser; only methods that start from the source weights take one");
+      once(optimizer, "direct optimiser");
+      spec.optimizer = part == "carry" ? DirectOptimizer::Carry : DirectOptimizer::Fresh;
     } else {
       fail("unknown option '" + part + "'; options: potentials " + joined(potentials) + "; terminal potential " +
-           joined(kTerminalNames));
+           joined(kTerminalNames) + "; direct optimiser " + joined(kOptimizerNames));
     }
   }
   return spec;

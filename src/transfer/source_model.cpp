@@ -54,7 +54,8 @@ std::string text_hash(std::string_view text) {
 }
 
 SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task,
-                                       const std::vector<const Mlp<float>*>& nets) {
+                                       const std::vector<const Mlp<float>*>& nets,
+                                       std::vector<AdamState<float>> optimizers) {
   const bool dqn = info.algo == "dqn";
   if (nets.size() < (dqn ? 1u : 2u) || (dqn && nets.size() != 1))
     throw std::invalid_argument(path + ": a " + info.algo + " source needs " +
@@ -67,7 +68,19 @@ SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task
                      .actor = std::nullopt,
                      .critics = {},
                      .model_hash = {},
-                     .unit_map = std::nullopt};
+                     .unit_map = std::nullopt,
+                     .optimizers = {}};
+  if (!optimizers.empty()) {
+    if (optimizers.size() != nets.size())
+      throw std::invalid_argument(source.path + ": " + std::to_string(optimizers.size()) + " optimiser states for " +
+                                  std::to_string(nets.size()) + " networks");
+    for (std::size_t i = 0; i < nets.size(); ++i)
+      if (optimizers[i].first_moment.size() != nets[i]->parameters().size() ||
+          optimizers[i].second_moment.size() != nets[i]->parameters().size())
+        throw std::runtime_error(source.path + ": the optimiser state of network " + std::to_string(i) +
+                                 " does not match its parameter count");
+    source.optimizers = std::move(optimizers);
+  }
   if (!dqn) {
     if (source.task.action_space.is_discrete())
       throw std::runtime_error(source.path + ": a " + source.info.algo + " source on the discrete task '" +

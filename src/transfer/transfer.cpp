@@ -30,14 +30,27 @@ Transfer make_transfer(const std::string& method, const TargetLearner& learner, 
     transfer.potential.emplace(*source, z, target, spec.potential, seed);
   }
   if (spec.uses_source_weights()) {
+    const bool carry = spec.optimizer == DirectOptimizer::Carry;
+    if (carry && source->optimizers.empty())
+      throw std::invalid_argument("method '" + method + "': the source model " + source->path +
+                                  " holds no optimiser state (/optimizer; run files written before qshape stored "
+                                  "it): retrain the source, or use a fresh optimiser (drop ':carry')");
     if (learner.algo == "dqn") {
       check_direct_net_arch(source->embedding_net, learner.net_arch, "q_network");
       transfer.initial_q = direct_q_network(source->embedding_net, source->task, target, seed);
+      if (carry)
+        transfer.initial_optimizers.push_back(direct_q_optimizer(source->embedding_net, source->optimizers[0],
+                                                                 source->task.action_space, target.action_space));
     } else {
       DirectActorCritic nets = direct_actor_critic(*source->actor, source->critics, source->task.action_space, target,
                                                    learner.net_arch, learner.net_arch_critic, learner.num_critics);
       transfer.initial_actor = std::move(nets.actor);
       transfer.initial_critics = std::move(nets.critics);
+      // The actor's state, then the kept critics' (a TD3 source for a DDPG target keeps critic_0's).
+      if (carry)
+        transfer.initial_optimizers.assign(source->optimizers.begin(),
+                                           source->optimizers.begin() + 1 +
+                                               static_cast<std::ptrdiff_t>(transfer.initial_critics.size()));
     }
   }
   return transfer;

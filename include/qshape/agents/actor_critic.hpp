@@ -144,9 +144,12 @@ class ActorCriticAgent {
   // outlive the agent.
   void enable_shaping(ShapingPotential* potential, double scale, TerminalPotential terminal = TerminalPotential::Zero);
   // Starts from these weights (the direct method): online nets and their
-  // targets become copies; the optimiser state stays fresh. Throws naming
-  // the network if the layer sizes or the number of critics differ.
-  void load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics);
+  // targets become copies; the optimiser state stays fresh, or becomes
+  // `optimizers` (direct:carry: the actor's, then each critic's). Throws
+  // naming the network if the layer sizes or the number of critics or
+  // optimiser states differ.
+  void load_weights(const Mlp<float>& actor, const std::vector<Mlp<float>>& critics,
+                    const std::vector<AdamState<float>>& optimizers = {});
 
   const ActorCriticConfig& config() const { return config_; }
   const UnitActionMap& action_map() const { return map_; }

@@ -77,8 +77,9 @@ class DqnAgent {
   // minibatch's cached potentials (which it must then carry).
   void enable_shaping(double scale, TerminalPotential terminal = TerminalPotential::Zero);
   // Starts from the weights of q (the direct method): online and target
-  // become q; the optimiser state stays fresh. Throws if the sizes differ.
-  void load_q_network(const Mlp<float>& q);
+  // become q; the optimiser state stays fresh, or becomes `optimizer` if
+  // given (direct:carry). Throws if the sizes differ.
+  void load_q_network(const Mlp<float>& q, const AdamState<float>* optimizer = nullptr);
 
   Mlp<float>& q_network() { return q_; }
   const Mlp<float>& q_network() const { return q_; }

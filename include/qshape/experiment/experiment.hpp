@@ -40,8 +40,9 @@ struct RunOutcome {
   double wall_time = 0;  // seconds, the whole run (Z sampling included for sources)
   std::string model_hash;   // network_hash of the run's embedding network (q_network or critic_0)
   std::string config_toml;  // the run's resolved settings
-  // Source runs only: the trained networks (name, net) and Z.
+  // Source runs only: the trained networks (name, net), their Adam states in the same order, and Z.
   std::vector<std::pair<std::string, Mlp<float>>> networks;
+  std::vector<AdamState<float>> optimizers;
   std::optional<ZSet> z;
   std::optional<ZRollout> z_rollout;
 };

@@ -27,7 +27,8 @@
 namespace qshape {
 
 inline constexpr std::string_view kCheckpointFormat = "qshape-checkpoint";
-inline constexpr std::int64_t kCheckpointFormatVersion = 1;
+// Version 2: source runs also store their optimiser states (/optimizer).
+inline constexpr std::int64_t kCheckpointFormatVersion = 2;
 
 // The checkpoint directory `qshape experiment --out F` uses: "F.runs".
 std::filesystem::path default_checkpoint_dir(const std::filesystem::path& results_path);

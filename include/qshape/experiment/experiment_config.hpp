@@ -25,7 +25,7 @@
 //   source_steps = 200000      # total_timesteps of each source run
 //   target_steps = 100000      # total_timesteps of each target run
 //   methods = ["scratch", "direct", "shaping", "direct+shaping"]   # method labels (method.hpp),
-//                              # e.g. "shaping:shuffled", "shaping:keep"; default: the four
+//                              # e.g. "shaping:shuffled", "shaping:keep", "direct:carry"; default: the four
 //   z_policy = "epsilon:0.05"  # optional: this cell's Z policy, over [z] policy
 //   [cell.overrides]           # optional: settings over the preset, source and target runs
 //   [cell.source_overrides]    # optional: over those, source runs only

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "qshape/io/hdf5_io.hpp"
+#include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/agents/replay_buffer.hpp"
 #include "qshape/envs/task.hpp"
@@ -32,6 +33,14 @@ void save_mlp(const h5::Group& group, const Mlp<float>& net);
 // Reads an MLP written by save_mlp; throws naming the group on a malformed one.
 Mlp<float> load_mlp(const h5::Group& group);
 
+// Writes the Adam state of `net` as attribute step and the groups exp_avg
+// and exp_avg_sq, each laid out like save_mlp's layers (layer_<k>/weight,
+// layer_<k>/bias: torch's per-parameter exp_avg and exp_avg_sq).
+void save_adam_state(const h5::Group& group, const Mlp<float>& net, const AdamState<float>& state);
+// Reads what save_adam_state wrote for a network of net's shape; throws
+// naming the group if it is malformed, non-finite or has a negative step or v.
+AdamState<float> load_adam_state(const h5::Group& group, const Mlp<float>& net);
+
 // Writes one run's curves under `run`: curves/train/{episode_return,
 // episode_length, end_step, wall_time} and curves/eval/{step, mean_return,
 // returns} (docs/hdf5_layout.md, "Learning curve" and "Evaluations") and the
@@ -42,22 +51,25 @@ void write_run_curves(const h5::Group& run, const TrainCurves& curves);
 TrainCurves read_run_curves(const h5::Group& run);
 
 // The attributes base_method, potential, terminal_potential and
-// direct_optimizer ("fresh") of a method label ("" where one does not apply).
+// direct_optimizer ("fresh" or "carry") of a method label ("" where one does
+// not apply).
 void write_method_attributes(const h5::Group& group, const std::string& method_label);
 
 // Writes a run file atomically (a temporary name renamed on success).
-// `networks` lists (name, net) pairs stored under /model/<name>. The task's
+// `networks` lists (name, net) pairs stored under /model/<name>, and
+// `optimizers` (none, or one per network) their Adam states under
+// /optimizer/<name> (save_adam_state). The task's
 // definition goes to /task (name, env, kind, torques or intervals), so that
 // the file is self-describing for user-defined tasks; task.name must equal
 // info.task (std::invalid_argument otherwise).
 void write_run_file(const std::string& path, const RunInfo& info, const Task& task, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
-                    const ReplayBuffer* replay);
+                    const ReplayBuffer* replay, const std::vector<AdamState<float>>& optimizers = {});
 // The same for a built-in task: the definition is task_by_name(info.task),
 // which throws for any other name (use the overload above for user tasks).
 void write_run_file(const std::string& path, const RunInfo& info, const TrainCurves& curves,
                     const std::vector<std::pair<std::string, const Mlp<float>*>>& networks,
-                    const ReplayBuffer* replay);
+                    const ReplayBuffer* replay, const std::vector<AdamState<float>>& optimizers = {});
 
 // The identity, task and one network of a run file; throws naming the file if
 // it is not a qshape run file of a supported version.
@@ -75,8 +87,9 @@ RunInfo read_run_info(const std::string& path);
 // naming the file if neither works, or if /task's name differs from `task`.
 Task read_run_task(const std::string& path);
 
-// A trained source agent from a run file; throws naming the file if it is not
-// one, if its algo is unknown or a network is missing, or if it is an
+// A trained source agent from a run file, with its optimiser states if the
+// file has /optimizer; throws naming the file if it is not one, if its algo
+// is unknown or a network (or, under /optimizer, a state) is missing, or if it is an
 // actor-critic run of format version 1 (whose critics read torques, not
 // scaled actions).
 SourceModel load_source_model(const std::string& run_path);

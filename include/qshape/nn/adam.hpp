@@ -16,6 +16,16 @@ struct AdamOptions {
   double eps = 1e-8;
 };
 
+// What Adam carries between steps: the first moment m (torch's exp_avg) and
+// second moment v (exp_avg_sq), each in the parameter arena's order, and the
+// step count t (torch's state["step"]).
+template <class Scalar>
+struct AdamState {
+  Eigen::Matrix<Scalar, Eigen::Dynamic, 1> first_moment;
+  Eigen::Matrix<Scalar, Eigen::Dynamic, 1> second_moment;
+  std::int64_t step_count = 0;
+};
+
 // Adam state for one arena: first and second moments (each one contiguous
 // arena the length of the parameters) and the step count.
 template <class Scalar>
@@ -47,10 +57,11 @@ class Adam {
   // First moment m (exp_avg) and second moment v (exp_avg_sq), parameter_count() each.
   const Vector& first_moment() const { return m_; }
   const Vector& second_moment() const { return v_; }
-  // Restores a saved state (checkpoint); throws std::invalid_argument if a
-  // moment has the wrong length or step_count < 0.
-  void set_state(const Eigen::Ref<const Vector>& first_moment, const Eigen::Ref<const Vector>& second_moment,
-                 std::int64_t step_count);
+  AdamState<Scalar> state() const { return {m_, v_, t_}; }
+  // Restores a saved state (a source's, or a checkpoint's); throws
+  // std::invalid_argument if a moment has the wrong length, step_count < 0
+  // or a moment is not finite (v must also be >= 0).
+  void set_state(const AdamState<Scalar>& state);
 
  private:
   AdamOptions options_;

@@ -56,6 +56,10 @@ class Mlp {
   explicit Mlp(std::vector<Eigen::Index> sizes);
   // Same, then reset_parameters(rng).
   Mlp(std::vector<Eigen::Index> sizes, RandomStream& rng);
+  // Same, with this parameter arena (also any arena of that layout, e.g. an
+  // optimiser moment, to rearrange or store it like weights); throws unless
+  // its length is the arena's.
+  Mlp(std::vector<Eigen::Index> sizes, const Eigen::Ref<const Vector>& parameters);
 
   // PyTorch nn.Linear init: every weight and bias of layer l uniform in
   // [-1/sqrt(in_l), 1/sqrt(in_l)), drawn from rng in arena order.

@@ -17,10 +17,11 @@
 // weights in column order, then its bias), so it depends on (seed, k) alone.
 //
 // Continuous (DDPG/TD3) targets: the actor and the critics are copied as they
-// are. The critics read torques in torque units, so they mean the same thing
-// on any target space; the actor's tanh output y in [-1, 1] is placed onto
-// the target space by the target's UnitActionMap ("the mapping does the
-// rest": for pendulum -> pendulum-restricted, y = -1 now means torque 0).
+// are. Both speak the scaled action y in [-1, 1] of the learner's Box; the
+// target's UnitActionMap turns y into a torque ("the mapping does the rest":
+// under clip the torque of y is unchanged and the environment clips it into
+// the target's intervals; under rescale y = -1 means the target's lowest
+// torque).
 // Critic count: a TD3 source (two critics) for a DDPG target (one) gives its
 // critic_0 (the critic the TD3 actor was trained against, and the embedding
 // network); a DDPG source (one critic) for a TD3 target is refused: copying
@@ -28,11 +29,13 @@
 // targets, same gradients), which defeats clipped double-Q, and a fresh twin
 // would let a random critic drive min(Q1, Q2).
 //
-// Either way the optimiser state (Adam moments and step count) starts fresh,
-// and the exploration schedule starts over: DQN's epsilon decays from
+// The optimiser state (Adam moments and step count) starts fresh, or with
+// direct_optimizer = carry is the source's, mapped like the weights
+// (direct_q_optimizer; fresh rows start at zero moments). Either way the
+// exploration schedule starts over: DQN's epsilon decays from
 // exploration_initial_eps again and learning_starts counts from zero; for
-// DDPG/TD3 the uniform warm-up of learning_starts steps runs again. Only the
-// weights (and the target networks, copies of them) carry over.
+// DDPG/TD3 the uniform warm-up of learning_starts steps runs again, and the
+// policy-delay count of gradient steps starts at zero.
 #pragma once
 
 #include "qshape/core/eigen.hpp"
@@ -42,6 +45,7 @@
 #include <vector>
 
 #include "qshape/core/action_space.hpp"
+#include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/core/rng.hpp"
 #include "qshape/envs/task.hpp"
@@ -70,6 +74,13 @@ Mlp<float> direct_q_network(const Mlp<float>& source_q, const ActionSpace& sourc
 // The same between tasks; also refuses a different environment family or a
 // source_q whose input size is not the target's observation size, naming both.
 Mlp<float> direct_q_network(const Mlp<float>& source_q, const Task& source, const Task& target, std::uint64_t seed);
+
+// The source's Adam state (of source_q) for the Q-network direct_q_network
+// builds: moments of the hidden layers as they are, of the output rows per
+// direct_row_map, zero for fresh rows; the step count as it is. Throws as
+// direct_q_network does, and if the state does not fit source_q.
+AdamState<float> direct_q_optimizer(const Mlp<float>& source_q, const AdamState<float>& state,
+                                    const ActionSpace& source, const ActionSpace& target);
 
 // Checks that a source actor and critics can start a continuous target as
 // they are: target continuous; actor obs_dim -> ... -> 1; every critic

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "qshape/transfer/method.hpp"
+#include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/nn/potential_model.hpp"
 #include "qshape/core/run_info.hpp"
@@ -47,12 +48,17 @@ struct SourceModel {
   std::vector<Mlp<float>> critics;  // every critic of td3/ddpg sources (critic_0 first), for `direct`
   std::string model_hash;      // network_hash(embedding_net)
   std::optional<UnitActionMap> unit_map;  // the source task's action map (actor-critic sources)
+  // The Adam state each network trained with, in from_networks' order (q_network;
+  // actor, critic_0, ...); empty if unknown (run files written before it was stored).
+  std::vector<AdamState<float>> optimizers;
 
   // A source from networks (a run file's, qshape/io/run_file.hpp, or a run
   // that just trained): `nets` holds q_network for dqn, or actor then
-  // critic_0, critic_1... for td3/ddpg. Throws if they do not fit the algo
-  // and task; `path` only names the source in messages.
-  static SourceModel from_networks(std::string path, RunInfo info, Task task, const std::vector<const Mlp<float>*>& nets);
+  // critic_0, critic_1... for td3/ddpg, and `optimizers` their Adam states in
+  // the same order (or none). Throws if they do not fit the algo and task;
+  // `path` only names the source in messages.
+  static SourceModel from_networks(std::string path, RunInfo info, Task task, const std::vector<const Mlp<float>*>& nets,
+                                   std::vector<AdamState<float>> optimizers = {});
 
   // True for actor-critic sources, whose embedding reads an action.
   bool takes_action() const { return actor.has_value(); }

@@ -43,6 +43,9 @@ struct Transfer {
   std::optional<Mlp<float>> initial_q;        // direct (dqn): source Q-network on the target's actions
   std::optional<Mlp<float>> initial_actor;    // direct (td3/ddpg)
   std::vector<Mlp<float>> initial_critics;    // direct (td3/ddpg), one per target critic
+  // direct:carry: the source's Adam state of each initial network (dqn: the
+  // Q-network's; td3/ddpg: the actor's, then one per initial critic).
+  std::vector<AdamState<float>> initial_optimizers;
   std::string source_model;                   // path of the source run file ("" for scratch)
   std::string source_hash;                    // network_hash of the source's embedding network
 };
