@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "qshape/envs/acrobot.hpp"
+#include "qshape/envs/env_batch.hpp"
 #include "qshape/core/action_space.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/envs/task.hpp"
@@ -62,10 +63,10 @@ TEST(ActionSpace, RejectsMalformedSpaces) {
 }
 
 template <class Batch>
-class EnvBatch : public ::testing::Test {};
+class FamilyBatch : public ::testing::Test {};
 using Batches = ::testing::Types<PendulumBatch<double>, PendulumBatch<float>, AcrobotBatch<double>,
                                  AcrobotBatch<float>>;
-TYPED_TEST_SUITE(EnvBatch, Batches);
+TYPED_TEST_SUITE(FamilyBatch, Batches);
 
 template <class Real>
 std::vector<Real> actions_for(const PendulumBatch<Real>& b, double value) {
@@ -76,16 +77,16 @@ std::vector<std::int32_t> actions_for(const AcrobotBatch<Real>& b, double value)
   return std::vector<std::int32_t>(b.size(), static_cast<std::int32_t>(value));
 }
 
-TYPED_TEST(EnvBatch, RejectsEmptyBatch) { EXPECT_ERROR_CONTAINS(TypeParam(0, 1), "batch size must be positive, got 0"); }
+TYPED_TEST(FamilyBatch, RejectsEmptyBatch) { EXPECT_ERROR_CONTAINS(TypeParam(0, 1), "batch size must be positive, got 0"); }
 
-TYPED_TEST(EnvBatch, SameSeedSameStartsDifferentEnvsDiffer) {
+TYPED_TEST(FamilyBatch, SameSeedSameStartsDifferentEnvsDiffer) {
   TypeParam a(64, 11), b(64, 11), c(64, 12);
   EXPECT_EQ(a.out.obs, b.out.obs);
   EXPECT_NE(a.out.obs, c.out.obs);
   for (std::size_t i = 1; i < 64; ++i) EXPECT_NE(a.out.obs[i], a.out.obs[0]);
 }
 
-TYPED_TEST(EnvBatch, AutoResetKeepsFinalObservationAndReturn) {
+TYPED_TEST(FamilyBatch, AutoResetKeepsFinalObservationAndReturn) {
   // Every env runs to its time limit; at that step the final_* columns hold
   // the episode that ended and obs the first observation of the next one.
   TypeParam batch(37, 5);
@@ -226,6 +227,53 @@ TEST(Acrobot, TerminatesAtTheGoalWithRewardZero) {
 
 TEST(Acrobot, RejectsContinuousSpace) {
   EXPECT_ERROR_CONTAINS(AcrobotBatch<double>(1, 0, {}, ActionSpace::continuous({{-1, 1}})), "needs a discrete action space");
+}
+
+// EnvBatch steps each family's batch as the family's own batch does: the
+// same observations bit for bit, with a discrete Pendulum task's index k
+// commanding torque table[k].
+TEST(AnyTaskBatch, StepsLikeTheFamilysOwnBatch) {
+  EnvBatch acrobot(task_by_name("acrobot-restricted"), 5, 3);
+  AcrobotBatch<float> plain_acrobot(5, 3, {}, task_by_name("acrobot-restricted").action_space);
+  const std::vector<std::int32_t> indices{0, 1, 1, 0, 1};
+  EnvBatch table(make_task("table", EnvFamily::Pendulum, ActionSpace::discrete({-2, 0.5, 2})), 5, 4);
+  PendulumBatch<float> plain_pendulum(5, 4);
+  const std::vector<std::int32_t> table_indices{0, 1, 2, 2, 1};
+  const std::vector<float> table_torques{-2, 0.5f, 2, 2, 0.5f};
+  EnvBatch box(task_by_name("pendulum-restricted"), 5, 6);
+  PendulumBatch<float> plain_box(5, 6, {}, task_by_name("pendulum-restricted").action_space);
+  const std::vector<float> torques{-1, 0.25f, 1.5f, 2, 0};
+  EXPECT_EQ(acrobot.obs_dim(), 6u);
+  EXPECT_EQ(table.obs_dim(), 3u);
+  EXPECT_EQ(table.size(), 5u);
+  for (int t = 0; t < 250; ++t) {  // past Pendulum's time limit: auto-resets too
+    acrobot.step(indices.data());
+    plain_acrobot.step(indices.data());
+    table.step(table_indices.data());
+    plain_pendulum.step(table_torques.data());
+    box.step(torques.data());
+    plain_box.step(torques.data());
+    ASSERT_EQ(acrobot.out().obs, plain_acrobot.out.obs) << t;
+    ASSERT_EQ(table.out().obs, plain_pendulum.out.obs) << t;
+    ASSERT_EQ(table.out().reward, plain_pendulum.out.reward) << t;
+    ASSERT_EQ(table.out().truncated, plain_pendulum.out.truncated) << t;
+    ASSERT_EQ(box.out().obs, plain_box.out.obs) << t;
+  }
+}
+
+TEST(AnyTaskBatch, RefusesActionsOfTheWrongKindOrOutOfRange) {
+  EnvBatch table(make_task("table", EnvFamily::Pendulum, ActionSpace::discrete({-2, 2})), 3, 1);
+  const auto before = table.out().obs;
+  const std::vector<std::int32_t> bad{0, 1, 2};
+  EXPECT_ERROR_CONTAINS(table.step(bad.data()), "pendulum: action 2 of env 2 is not in the action space Discrete{-2, 2}");
+  EXPECT_EQ(table.out().obs, before);  // unchanged
+  const std::vector<float> torques(3, 0.0f);
+  EXPECT_THROW(table.step(torques.data()), std::logic_error);
+  EnvBatch box(task_by_name("pendulum"), 3, 1);
+  const std::vector<std::int32_t> indices(3, 0);
+  EXPECT_THROW(box.step(indices.data()), std::logic_error);
+  EXPECT_ERROR_CONTAINS(EnvBatch(make_task("a", EnvFamily::Acrobot, ActionSpace::discrete({1})), 0, 1),
+                        "batch size must be positive");
 }
 
 TEST(Task, BuiltinTasksHaveTheirTrueShapes) {

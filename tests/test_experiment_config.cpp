@@ -278,8 +278,8 @@ TEST_F(GridConfigTest, UserTasksDefinedInTheGrid) {
   EXPECT_EQ(grid.user_tasks[0].name, "acrobot-positive");
   EXPECT_EQ(grid.user_tasks[0].action_space.torques(), (std::vector<double>{0.0, 1.0}));
   EXPECT_EQ(grid.cells[0].target_task, "acrobot-positive");
-  expect_bad(kHeader + "[task.acrobot-positive]\nenv = \"pendulum\"\ntorques = [0.0, 1.0]\n" + cell, 8,
-             {"task 'acrobot-positive'", "give intervals"});
+  expect_bad(kHeader + "[task.acrobot-positive]\nenv = \"pendulum\"\ntorques = [0.0, 1.0]\n" + cell, 12,
+             {"target acrobot-positive (pendulum family) cannot take a source of family acrobot"});
   expect_bad(kHeader + kDqnCell.substr(0, kDqnCell.find("target_task")) + "target_task = \"acrobot-nowhere\"\n" +
                  kDqnCell.substr(kDqnCell.find("preset")),
              9, {"unknown task 'acrobot-nowhere'"});

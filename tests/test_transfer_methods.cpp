@@ -275,7 +275,7 @@ TEST_F(TaskFileTest, EveryErrorNamesFileAndLine) {
       {head + "torques = [1.0]\n", 2, {"needs env"}},
       {head + "env = \"cartpole\"\ntorques = [1.0]\n", 3, {"unknown environment 'cartpole'", "acrobot, pendulum"}},
       {head + "env = 3\ntorques = [1.0]\n", 3, {"env must be a string", "an integer"}},
-      {head + "env = \"pendulum\"\ntorques = [-1.0, 1.0]\n", 4, {"pendulum is continuous", "not torques"}},
+      {head + "env = \"pendulum\"\ntorques = [-1.0, 2.5]\n", 4, {"torque 2.5 leaves the pendulum's torque range [-2, 2]"}},
       {head + "env = \"acrobot\"\nintervals = [[0, 1]]\n", 4, {"acrobot is discrete", "not intervals"}},
       {head + "env = \"acrobot\"\ntorques = []\n", 4, {"torques must not be empty"}},
       {head + "env = \"pendulum\"\nintervals = []\n", 4, {"intervals must not be empty"}},
@@ -335,8 +335,9 @@ TEST(FindTask, BuiltInsFirstThenUserTasksAndUnknownListsEveryName) {
 TEST(MakeTask, ValidatesTheSpaceAgainstTheFamily) {
   EXPECT_NO_THROW(make_task("big", EnvFamily::Acrobot, ActionSpace::discrete({-100, 100})));
   EXPECT_NO_THROW(make_task("full", EnvFamily::Pendulum, ActionSpace::continuous({{-2, 2}})));
-  expect_error<std::invalid_argument>(
-      [] { make_task("p", EnvFamily::Pendulum, ActionSpace::discrete({1})); }, {"task 'p'", "needs torque intervals"});
+  EXPECT_NO_THROW(make_task("table", EnvFamily::Pendulum, ActionSpace::discrete({-2, 0.5, 2})));
+  expect_error<std::invalid_argument>([] { make_task("p", EnvFamily::Pendulum, ActionSpace::discrete({1, 2.5})); },
+                                      {"task 'p'", "torque 2.5 leaves the pendulum's torque range [-2, 2]"});
   expect_error<std::invalid_argument>([] { make_task("a", EnvFamily::Acrobot, ActionSpace::continuous({{0, 1}})); },
                                       {"task 'a'", "needs a torque table"});
   expect_error<std::invalid_argument>([] { make_task("", EnvFamily::Acrobot, ActionSpace::discrete({1})); },

@@ -8,7 +8,7 @@
 #include <type_traits>
 
 #include "qshape/nn/loss.hpp"
-#include "qshape/envs/pendulum.hpp"
+#include "qshape/envs/env_batch.hpp"
 
 namespace qshape {
 
@@ -53,11 +53,11 @@ void check_config(const ActorCriticConfig& c) {
 }
 
 // `who` names the caller in the error ("td3", "evaluate_actor").
-PendulumBatch<float> make_env(const std::string& who, const Task& task, std::size_t n, std::uint64_t seed) {
-  if (task.family != EnvFamily::Pendulum || task.action_space.is_discrete())
+EnvBatch make_env(const std::string& who, const Task& task, std::size_t n, std::uint64_t seed) {
+  if (task.action_space.is_discrete())
     throw std::invalid_argument(who + " needs a continuous task, got '" + task.name + "' with action space " +
                                 task.action_space.describe());
-  return PendulumBatch<float>(n, seed, PendulumParams{}, task.action_space);
+  return EnvBatch(task, n, seed);
 }
 
 UnitActionMap checked_map(const ActorCriticConfig& config, const Task& task) {
@@ -407,11 +407,11 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
     throw std::invalid_argument("evaluate_actor: episodes must be positive, got " + std::to_string(episodes));
   const auto n = static_cast<std::size_t>(episodes);
   auto env = make_env("evaluate_actor", task, n, seed);
-  if (static_cast<std::size_t>(actor.input_size()) != env.kObsDim ||
+  if (static_cast<std::size_t>(actor.input_size()) != env.obs_dim() ||
       static_cast<std::size_t>(actor.output_size()) != kActionDim)
     throw std::invalid_argument("evaluate_actor: actor " + std::to_string(actor.input_size()) + " -> " +
                                 std::to_string(actor.output_size()) + " does not fit task '" + task.name + "' (" +
-                                std::to_string(env.kObsDim) + " observations, " + std::to_string(kActionDim) +
+                                std::to_string(env.obs_dim()) + " observations, " + std::to_string(kActionDim) +
                                 " action)");
   const UnitActionMap map(task);
   const auto cols = static_cast<Eigen::Index>(n);
@@ -423,14 +423,14 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
   Eigen::MatrixXf obs, y(static_cast<Eigen::Index>(kActionDim), cols);  // [obs_dim x n], [action_dim x n]
   while (remaining > 0) {
     obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-        env.out.obs.data(), actor.input_size(), cols);
+        env.out().obs.data(), actor.input_size(), cols);
     infer_tanh<float>(actor, obs, y, scratch);
     for (Eigen::Index k = 0; k < y.rows(); ++k)
       for (Eigen::Index i = 0; i < cols; ++i) torques[k * cols + i] = static_cast<float>(map.torque(y(k, i)));
     env.step(torques.data());
     for (std::size_t i = 0; i < n; ++i)
-      if (!finished[i] && (env.out.terminated[i] || env.out.truncated[i])) {
-        returns[i] = env.out.final_return[i];
+      if (!finished[i] && (env.out().terminated[i] || env.out().truncated[i])) {
+        returns[i] = env.out().final_return[i];
         finished[i] = true;
         --remaining;
       }
@@ -445,7 +445,7 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
   const auto n = static_cast<std::size_t>(c.n_envs);
   auto env = make_env(c.algo, task, n, seed);
-  const std::size_t obs_dim = env.kObsDim;
+  const std::size_t obs_dim = env.obs_dim();
   run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task, seed);
   if (transfer && transfer->initial_actor)
     run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics, transfer->initial_optimizers);
@@ -466,7 +466,7 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   const std::uint64_t eval_seed_base = stream_key(seed, 0, kActorCriticEvalSeedDomain);
   ExplorationNoise noise(c.action_noise, c.action_noise_std, n);
 
-  std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
+  std::vector<float> obs(env.out().obs.begin(), env.out().obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<float> unit(kActionDim * n);                          // [action_dim][n] scaled actions y
   std::vector<float> torques(kActionDim * n);                       // [action_dim][n] the torques y commands
@@ -496,20 +496,20 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
       env.step(torques.data());
       ++collected;
       num_timesteps += c.n_envs;
-      episodes += static_cast<std::int64_t>(log.record_step(env.out, n, num_timesteps, next_obs));
+      episodes += static_cast<std::int64_t>(log.record_step(env.out(), n, num_timesteps, next_obs));
       for (std::size_t i = 0; i < n; ++i)
-        if (env.out.terminated[i] || env.out.truncated[i]) noise.reset(i);
+        if (env.out().terminated[i] || env.out().truncated[i]) noise.reset(i);
       if (potential) potential->evaluate_feature_major(obs.data(), torques.data(), n, phi.data());
       buffer.add_batch({.n = n,
                         .obs = obs,
                         .next_obs = next_obs,
                         .actions = unit,
-                        .rewards = {env.out.reward.data(), n},
-                        .terminated = {env.out.terminated.data(), n},
-                        .truncated = {env.out.truncated.data(), n},
+                        .rewards = {env.out().reward.data(), n},
+                        .terminated = {env.out().terminated.data(), n},
+                        .truncated = {env.out().truncated.data(), n},
                         .phi = phi,
                         .phi_next = phi_next});
-      std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
+      std::copy(env.out().obs.begin(), env.out().obs.end(), obs.begin());
 
       // Periodic evaluations: before this phase's training.
       if (log.evaluation_due(num_timesteps)) evaluate();

@@ -6,7 +6,7 @@
 #include <optional>
 #include <stdexcept>
 
-#include "qshape/envs/acrobot.hpp"
+#include "qshape/envs/env_batch.hpp"
 #include "qshape/nn/loss.hpp"
 
 namespace qshape {
@@ -25,11 +25,11 @@ std::vector<Eigen::Index> layer_sizes(std::size_t obs_dim, const std::vector<std
   return sizes;
 }
 
-AcrobotBatch<float> make_env(const Task& task, std::size_t n, std::uint64_t seed) {
-  if (task.family != EnvFamily::Acrobot || !task.action_space.is_discrete())
+EnvBatch make_env(const Task& task, std::size_t n, std::uint64_t seed) {
+  if (!task.action_space.is_discrete())
     throw std::invalid_argument("dqn needs a discrete task, got '" + task.name + "' with action space " +
                                 task.action_space.describe());
-  return AcrobotBatch<float>(n, seed, AcrobotParams{}, task.action_space);
+  return EnvBatch(task, n, seed);
 }
 
 // Shaping in DQN: Phi(s) and Phi(s') of the transitions of one collection
@@ -242,11 +242,11 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
   if (episodes <= 0) throw std::invalid_argument("evaluate: episodes must be positive, got " + std::to_string(episodes));
   const auto n = static_cast<std::size_t>(episodes);
   auto env = make_env(task, n, seed);
-  if (static_cast<std::size_t>(q.input_size()) != env.kObsDim ||
+  if (static_cast<std::size_t>(q.input_size()) != env.obs_dim() ||
       static_cast<std::size_t>(q.output_size()) != task.action_space.num_actions())
     throw std::invalid_argument("evaluate: Q-network " + std::to_string(q.input_size()) + " -> " +
                                 std::to_string(q.output_size()) + " does not fit task '" + task.name + "' (" +
-                                std::to_string(env.kObsDim) + " observations, " +
+                                std::to_string(env.obs_dim()) + " observations, " +
                                 std::to_string(task.action_space.num_actions()) + " actions)");
   std::vector<double> returns(n, 0.0);
   std::vector<bool> finished(n, false);
@@ -256,7 +256,7 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
   Eigen::MatrixXf obs, values(q.output_size(), static_cast<Eigen::Index>(n));
   while (remaining > 0) {
     obs = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-        env.out.obs.data(), q.input_size(), static_cast<Eigen::Index>(n));
+        env.out().obs.data(), q.input_size(), static_cast<Eigen::Index>(n));
     q.infer(obs, values, scratch);
     for (std::size_t i = 0; i < n; ++i) {
       Eigen::Index best;
@@ -265,8 +265,8 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
     }
     env.step(actions.data());
     for (std::size_t i = 0; i < n; ++i)
-      if (!finished[i] && (env.out.terminated[i] || env.out.truncated[i])) {
-        returns[i] = env.out.final_return[i];
+      if (!finished[i] && (env.out().terminated[i] || env.out().truncated[i])) {
+        returns[i] = env.out().final_return[i];
         finished[i] = true;
         --remaining;
       }
@@ -280,7 +280,7 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
   const auto n = static_cast<std::size_t>(c.n_envs);
   auto env = make_env(task, n, seed);
-  const std::size_t obs_dim = env.kObsDim;
+  const std::size_t obs_dim = env.obs_dim();
   const std::size_t num_actions = task.action_space.num_actions();
   run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
   if (transfer && transfer->initial_q)
@@ -301,7 +301,7 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   RandomStream rng(stream_key(seed, 0, kDqnAgentDomain));
   const std::uint64_t eval_seed_base = stream_key(seed, 0, kDqnEvalSeedDomain);
 
-  std::vector<float> obs(env.out.obs.begin(), env.out.obs.end());  // [obs_dim][n] before the step
+  std::vector<float> obs(env.out().obs.begin(), env.out().obs.end());  // [obs_dim][n] before the step
   std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
   std::vector<std::int32_t> actions(n), greedy(n);
   // Shaping: the potentials of each phase's transitions, filled in at its end.
@@ -332,7 +332,7 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
       }
       env.step(actions.data());
       num_timesteps += c.n_envs;
-      log.record_step(env.out, n, num_timesteps, next_obs);
+      log.record_step(env.out(), n, num_timesteps, next_obs);
       // A phase longer than the buffer would overwrite its own staged slots.
       if (potentials && (potentials->steps() + 1) * n > buffer.capacity()) potentials->flush(buffer);
       const std::size_t first_slot = buffer.position();
@@ -340,13 +340,13 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
                         .obs = obs,
                         .next_obs = next_obs,
                         .discrete_actions = actions,
-                        .rewards = {env.out.reward.data(), n},
-                        .terminated = {env.out.terminated.data(), n},
-                        .truncated = {env.out.truncated.data(), n},
+                        .rewards = {env.out().reward.data(), n},
+                        .terminated = {env.out().terminated.data(), n},
+                        .truncated = {env.out().truncated.data(), n},
                         .phi = no_potential,
                         .phi_next = no_potential});
-      if (potentials) potentials->stage(next_obs, env.out, first_slot);
-      std::copy(env.out.obs.begin(), env.out.obs.end(), obs.begin());
+      if (potentials) potentials->stage(next_obs, env.out(), first_slot);
+      std::copy(env.out().obs.begin(), env.out().obs.end(), obs.begin());
 
       // SB3 _on_step: target update and exploration schedule.
       if (++n_calls % target_every == 0) agent.update_target();

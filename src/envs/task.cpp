@@ -101,10 +101,21 @@ Task make_task(const std::string& name, EnvFamily family, ActionSpace space, Act
     throw std::invalid_argument("task '" + name + "': env acrobot needs a torque table (torques = [...]), got " +
                                 task.action_space.describe());
   if (family == EnvFamily::Pendulum) {
-    if (task.action_space.is_discrete())
-      throw std::invalid_argument("task '" + name + "': env pendulum needs torque intervals (intervals = [[low, high], ...]), got " +
-                                  task.action_space.describe());
     const double limit = pendulum_torque_limit();
+    const auto range = [&] {
+      std::ostringstream text;  // (a stream: GCC 12 flags "[" + std::string with a false -Wstringop-overflow)
+      text << "[" << -limit << ", " << limit << "]";
+      return text.str();
+    };
+    if (task.action_space.is_discrete()) {
+      // A torque table on the pendulum: each torque inside its range.
+      for (const double t : task.action_space.torques())
+        if (!(t >= -limit && t <= limit))
+          throw std::invalid_argument("task '" + name + "': torque " + format_number(t) +
+                                      " leaves the pendulum's torque range " + range() +
+                                      " (max_torque; Gymnasium would silently clip it)");
+      return task;
+    }
     for (const auto& [low, high] : task.action_space.intervals()) {
       std::ostringstream text;  // (a stream: GCC 12 flags "[" + std::string with a false -Wrestrict)
       text << "[" << low << ", " << high << "]";
@@ -113,9 +124,8 @@ Task make_task(const std::string& name, EnvFamily family, ActionSpace space, Act
         throw std::invalid_argument("task '" + name + "': interval " + interval +
                                     " holds a single torque; low must be below high");
       if (low < -limit || high > limit)
-        throw std::invalid_argument("task '" + name + "': interval " + interval + " leaves the pendulum's torque range [" +
-                                    format_number(-limit) + ", " + format_number(limit) +
-                                    "] (max_torque; Gymnasium would silently clip it)");
+        throw std::invalid_argument("task '" + name + "': interval " + interval + " leaves the pendulum's torque range " +
+                                    range() + " (max_torque; Gymnasium would silently clip it)");
     }
   }
   return task;

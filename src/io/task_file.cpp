@@ -117,8 +117,6 @@ Task task_from_toml(const std::string& name, const toml::table& table, const std
     fail_at(where, name, "needs torques = [...] (discrete) or intervals = [[low, high], ...] (continuous)");
   const toml::node& space_node = torques ? *torques : *intervals;
   const std::string space_where = toml_where(origin, space_node);
-  if (family == EnvFamily::Pendulum && torques)
-    fail_at(space_where, name, "env pendulum is continuous: give intervals = [[low, high], ...], not torques");
   if (family == EnvFamily::Acrobot && intervals)
     fail_at(space_where, name, "env acrobot is discrete: give torques = [...], not intervals");
   ActionSpace space = torques ? torque_table(*torques, origin, name) : interval_union(*intervals, origin, name);

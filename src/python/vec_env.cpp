@@ -461,6 +461,9 @@ std::unique_ptr<VecEnv> make_vec(const std::string& task_name, std::int64_t num_
   const auto n = static_cast<std::size_t>(num_envs);
   const bool single = precision == "float";
   if (task.family == EnvFamily::Pendulum) {
+    if (task.action_space.is_discrete())
+      throw py::value_error("task '" + task.name + "' is a torque table on the pendulum, which make_vec does not "
+                            "step yet (qshape train and the C++ learners do); use a continuous pendulum task");
     if (single) return std::make_unique<VecEnvOf<PendulumFamily<float>>>(std::move(task), n, s, threads);
     return std::make_unique<VecEnvOf<PendulumFamily<double>>>(std::move(task), n, s, threads);
   }

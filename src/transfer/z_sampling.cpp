@@ -7,8 +7,7 @@
 #include <system_error>
 
 #include "qshape/core/rng.hpp"
-#include "qshape/envs/acrobot.hpp"
-#include "qshape/envs/pendulum.hpp"
+#include "qshape/envs/env_batch.hpp"
 
 namespace qshape {
 
@@ -45,33 +44,33 @@ Eigen::MatrixXf batch_matrix(const Column<float>& obs, std::size_t obs_dim, std:
 // choosing actions with choose(obs matrix, actions, torques) and recording
 // each environment's first episode into episodes[i]; later episodes of an
 // environment (after the auto-reset) are ignored.
-template <class Env, class Action, class Choose>
-void roll_out(Env& env, std::vector<ZEpisode>& episodes, Choose&& choose) {
+template <class Action, class Choose>
+void roll_out(EnvBatch& env, std::vector<ZEpisode>& episodes, Choose&& choose) {
   const std::size_t n = env.size();
-  const std::size_t obs_dim = Env::kObsDim;
+  const std::size_t obs_dim = env.obs_dim();
   std::vector<bool> finished(n, false);
   std::size_t remaining = n;
   std::vector<Action> actions(n);
   std::vector<float> torques(n);
   for (std::size_t i = 0; i < n; ++i) {
     episodes[i].id = static_cast<std::int64_t>(i);
-    append_column(episodes[i].observations, env.out.obs, obs_dim, n, i);
+    append_column(episodes[i].observations, env.out().obs, obs_dim, n, i);
   }
   while (remaining > 0) {
-    choose(batch_matrix(env.out.obs, obs_dim, n), actions, torques);
+    choose(batch_matrix(env.out().obs, obs_dim, n), actions, torques);
     env.step(actions.data());
     for (std::size_t i = 0; i < n; ++i) {
       if (finished[i]) continue;
       ZEpisode& e = episodes[i];
       if constexpr (std::is_integral_v<Action>) e.actions.push_back(actions[i]);
       e.torques.push_back(torques[i]);
-      e.rewards.push_back(static_cast<double>(env.out.reward[i]));
-      e.terminations.push_back(env.out.terminated[i]);
-      e.truncations.push_back(env.out.truncated[i]);
-      const bool done = env.out.terminated[i] || env.out.truncated[i];
-      append_column(e.observations, done ? env.out.final_obs : env.out.obs, obs_dim, n, i);
+      e.rewards.push_back(static_cast<double>(env.out().reward[i]));
+      e.terminations.push_back(env.out().terminated[i]);
+      e.truncations.push_back(env.out().truncated[i]);
+      const bool done = env.out().terminated[i] || env.out().truncated[i];
+      append_column(e.observations, done ? env.out().final_obs : env.out().obs, obs_dim, n, i);
       if (done) {
-        e.episode_return = static_cast<double>(env.out.final_return[i]);
+        e.episode_return = static_cast<double>(env.out().final_return[i]);
         finished[i] = true;
         --remaining;
       }
@@ -156,18 +155,18 @@ ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t se
 
   if (!source.takes_action()) {
     // DQN: argmax Q (lowest index on ties), or epsilon-greedy.
-    if (task.family != EnvFamily::Acrobot || !task.action_space.is_discrete())
+    if (!task.action_space.is_discrete())
       throw std::invalid_argument("sample_z: dqn source " + source.path + " on task '" + task.name +
-                                  "' needs a discrete Acrobot task");
+                                  "' needs a discrete task");
     const auto num_actions = static_cast<Eigen::Index>(task.action_space.num_actions());
     if (source.embedding_net.output_size() != num_actions)
       throw std::invalid_argument("sample_z: " + source.path + ": the Q-network has " +
                                   std::to_string(source.embedding_net.output_size()) + " outputs, task '" + task.name +
                                   "' has " + std::to_string(num_actions) + " actions");
     r.action_torques = task.action_space.torques();
-    AcrobotBatch<float> env(n, seed, AcrobotParams{}, task.action_space);
+    EnvBatch env(task, n, seed);
     Eigen::MatrixXf values(num_actions, static_cast<Eigen::Index>(n));
-    roll_out<AcrobotBatch<float>, std::int32_t>(
+    roll_out<std::int32_t>(
         env, r.episodes, [&](const Eigen::MatrixXf& obs, std::vector<std::int32_t>& actions, std::vector<float>& torques) {
           source.embedding_net.infer(obs, values, scratch);
           for (std::size_t i = 0; i < n; ++i) {
@@ -181,18 +180,18 @@ ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t se
         });
   } else {
     // Actor-critic: y = tanh(actor(s)) (+ Gaussian noise, clipped to [-1, 1]), torque = map(y).
-    if (task.family != EnvFamily::Pendulum || task.action_space.is_discrete())
+    if (task.action_space.is_discrete())
       throw std::invalid_argument("sample_z: " + r.algo + " source " + source.path + " on task '" + task.name +
-                                  "' needs a continuous Pendulum task");
+                                  "' needs a continuous task");
     const Mlp<float>& actor = *source.actor;
     if (actor.input_size() != r.obs_dim || actor.output_size() != 1)
       throw std::invalid_argument("sample_z: " + source.path + ": the actor " + std::to_string(actor.input_size()) +
                                   " -> " + std::to_string(actor.output_size()) + " does not fit task '" + task.name +
                                   "'");
     const UnitActionMap map(task);
-    PendulumBatch<float> env(n, seed, PendulumParams{}, task.action_space);
+    EnvBatch env(task, n, seed);
     Eigen::MatrixXf y(1, static_cast<Eigen::Index>(n));
-    roll_out<PendulumBatch<float>, float>(
+    roll_out<float>(
         env, r.episodes, [&](const Eigen::MatrixXf& obs, std::vector<float>& actions, std::vector<float>& torques) {
           infer_tanh<float>(actor, obs, y, scratch);
           for (std::size_t i = 0; i < n; ++i) {

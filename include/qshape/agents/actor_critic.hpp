@@ -3,7 +3,7 @@
 // so hyperparameters from papers and rl-baselines3-zoo can be copied as they
 // are. SB3's DDPG is TD3 with one critic, policy_delay 1 and no target policy
 // smoothing; here algo = "ddpg" means one critic and its defaults set the
-// other two. Continuous tasks only (the Pendulum family).
+// other two. Continuous tasks only (one torque: the Pendulum family).
 //
 // Action units, as SB3's: the actor ends in tanh, so it speaks the scaled
 // space y in [-1, 1] of its Box; exploration noise (action_noise_std) and

@@ -1,6 +1,6 @@
 // DQN with Stable-Baselines3 semantics (SB3 1.2 / 2.x DQN): the same setting
 // names and meanings, so hyperparameters from papers and rl-baselines3-zoo
-// can be copied as they are. Discrete tasks only (the Acrobot family).
+// can be copied as they are. Discrete tasks only (a torque table, on any environment).
 #pragma once
 
 #include <cstdint>

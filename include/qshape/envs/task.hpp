@@ -60,9 +60,10 @@ void check_task_name(const std::string& name);
 bool is_builtin_task(const std::string& name);
 
 // A task from its parts, validated as every user-defined task is: the
-// family's kind of space (acrobot: a torque table; pendulum: intervals),
-// pendulum intervals inside [-pendulum_torque_limit(), +limit] with
-// low < high (a point interval would give the actor nothing to choose), and
+// family's kind of space (acrobot: a torque table; pendulum: intervals or a
+// torque table), pendulum torques inside [-pendulum_torque_limit(), +limit],
+// intervals with low < high (a point interval would give the actor nothing
+// to choose), and
 // a name of letters, digits, '-' and '_'. Acrobot accepts any finite torque
 // (Gymnasium's Acrobot-v1 applies the table value as it is). Throws
 // std::invalid_argument naming the task and the offending value.

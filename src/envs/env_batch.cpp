@@ -1,0 +1,64 @@
+#include "qshape/envs/env_batch.hpp"
+
+#include <stdexcept>
+#include <string>
+
+namespace qshape {
+
+namespace {
+
+std::variant<AcrobotBatch<float>, PendulumBatch<float>> family_batch(const Task& task, std::size_t n,
+                                                                     std::uint64_t seed) {
+  if (task.family == EnvFamily::Acrobot) {
+    if (!task.action_space.is_discrete())
+      throw std::invalid_argument("task '" + task.name + "': acrobot takes a torque table, not " +
+                                  task.action_space.describe());
+    return AcrobotBatch<float>(n, seed, AcrobotParams{}, task.action_space);
+  }
+  // A discrete Pendulum task commands table torques on the full Box; the
+  // table's torques lie inside it (make_task).
+  const PendulumParams params;
+  const ActionSpace space = task.action_space.is_discrete() ? PendulumSpec::action_space(params) : task.action_space;
+  return PendulumBatch<float>(n, seed, params, space);
+}
+
+}  // namespace
+
+EnvBatch::EnvBatch(const Task& task, std::size_t num_envs, std::uint64_t seed)
+    : task_(task), batch_(family_batch(task, num_envs, seed)) {
+  if (std::holds_alternative<PendulumBatch<float>>(batch_) && discrete()) table_torques_.resize(num_envs);
+}
+
+std::size_t EnvBatch::size() const {
+  return std::visit([](const auto& b) { return b.size(); }, batch_);
+}
+
+void EnvBatch::step(const std::int32_t* actions) {
+  if (!discrete())
+    throw std::logic_error("task '" + task_.name + "' is continuous (" + task_.action_space.describe() +
+                           "): step it with torques, not action indices");
+  if (auto* acrobot = std::get_if<AcrobotBatch<float>>(&batch_)) return acrobot->step(actions);
+  const auto& torques = task_.action_space.torques();
+  const auto num_actions = static_cast<std::int32_t>(torques.size());
+  for (std::size_t i = 0; i < table_torques_.size(); ++i) {
+    if (actions[i] < 0 || actions[i] >= num_actions)
+      throw std::out_of_range(task_.family_name() + ": action " + std::to_string(actions[i]) + " of env " +
+                              std::to_string(i) + " is not in the action space " + task_.action_space.describe() +
+                              " (valid indices 0.." + std::to_string(num_actions - 1) + ")");
+    table_torques_[i] = static_cast<float>(torques[static_cast<std::size_t>(actions[i])]);
+  }
+  std::get<PendulumBatch<float>>(batch_).step(table_torques_.data());
+}
+
+void EnvBatch::step(const float* torques) {
+  if (discrete())
+    throw std::logic_error("task '" + task_.name + "' is discrete (" + task_.action_space.describe() +
+                           "): step it with action indices, not torques");
+  std::get<PendulumBatch<float>>(batch_).step(torques);
+}
+
+const EnvColumns<float>& EnvBatch::out() const {
+  return std::visit([](const auto& b) -> const EnvColumns<float>& { return b.out; }, batch_);
+}
+
+}  // namespace qshape
