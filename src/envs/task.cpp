@@ -27,6 +27,7 @@ std::vector<Task> builtin_tasks() {
       {"pendulum-restricted-rescale", EnvFamily::Pendulum, ActionSpace::continuous({{0, 2}}), ActionMapKind::Rescale},
       {"pendulum-disjoint-rescale", EnvFamily::Pendulum, ActionSpace::continuous({{-2, -1}, {1, 2}}),
        ActionMapKind::Rescale},
+      {"pendulum-discrete", EnvFamily::Pendulum, ActionSpace::discrete({-2, -1, 0, 1, 2})},
   };
 }
 
