@@ -31,30 +31,43 @@ if(QSHAPE_MPI)
 endif()
 
 # Flags shared by every target of ours, set per target (never globally).
-add_library(qshape_flags INTERFACE)
-target_compile_options(qshape_flags INTERFACE -Wall -Wextra -Wpedantic)
+set(QSHAPE_COMPILE_OPTIONS -Wall -Wextra -Wpedantic)
 if(QSHAPE_NATIVE)
-  target_compile_options(qshape_flags INTERFACE -march=native)
+  list(APPEND QSHAPE_COMPILE_OPTIONS -march=native)
 endif()
 if(QSHAPE_SANITIZE)
-  target_compile_options(qshape_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  list(APPEND QSHAPE_COMPILE_OPTIONS -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+endif()
+add_library(qshape_flags INTERFACE)
+target_compile_options(qshape_flags INTERFACE ${QSHAPE_COMPILE_OPTIONS})
+if(QSHAPE_SANITIZE)
   target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
 endif()
 
 # The library's layers, bottom up (docs/design.md, "Layers"): src/<layer>/
-# mirrors include/qshape/<layer>/. The reference twins
-# (src/kernels/*_reference.cpp) must replay Gymnasium bit for bit, so they get
-# no fused multiply-add contraction and no builtin folding of pow(x, 2.0) into x*x.
-set(QSHAPE_LAYERS core kernels envs nn transfer agents io bench experiment)
-set(QSHAPE_LIBRARY_SOURCES "")
-foreach(layer ${QSHAPE_LAYERS})
-  file(GLOB layer_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${layer}/*.cpp)
-  list(APPEND QSHAPE_LIBRARY_SOURCES ${layer_sources})
+# mirrors include/qshape/<layer>/. Two libraries: `qshape` holds the layers
+# below io, whose headers use neither HDF5 nor toml++ (installed for C++
+# users as qshape::qshape, docs/install.md); `qshape_io` the layers from io
+# up, on top of it. The reference twins (src/kernels/*_reference.cpp) must
+# replay Gymnasium bit for bit, so they get no fused multiply-add contraction
+# and no builtin folding of pow(x, 2.0) into x*x.
+set(QSHAPE_CORE_LAYERS core kernels envs nn transfer agents)
+set(QSHAPE_IO_LAYERS io bench experiment)
+foreach(part CORE IO)
+  set(QSHAPE_${part}_SOURCES "")
+  foreach(layer ${QSHAPE_${part}_LAYERS})
+    file(GLOB layer_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${layer}/*.cpp)
+    list(APPEND QSHAPE_${part}_SOURCES ${layer_sources})
+  endforeach()
 endforeach()
 file(GLOB QSHAPE_REFERENCE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/kernels/*_reference.cpp)
 set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
   COMPILE_OPTIONS "-ffp-contract=off;-fno-builtin"
   # A precompiled header must be built with the same options as its users.
+  SKIP_PRECOMPILE_HEADERS ON)
+# The build tree, so that a program run from it finds the source tree's data/ (src/core/data_dir.cpp).
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTIES
+  COMPILE_DEFINITIONS "QSHAPE_SOURCE_DIR=\"${PROJECT_SOURCE_DIR}\";QSHAPE_BINARY_DIR=\"${PROJECT_BINARY_DIR}\""
   SKIP_PRECOMPILE_HEADERS ON)
 
 # Precompiled headers: CLI11 and GoogleTest are parsed once per target
@@ -63,40 +76,68 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
 # as the pragmas of qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
 
-add_library(qshape ${QSHAPE_LIBRARY_SOURCES})
+# Provenance (include/qshape/core/build_info.hpp): the version, the commit
+# the build was configured at ("-dirty" if tracked files differed from it;
+# the configuration is redone when HEAD, its branch or the index changes),
+# the compiler and the library's flags, given to src/core/build_info.cpp alone.
+set(QSHAPE_BUILD_GIT_COMMIT unknown)
+execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} rev-parse --short=12 HEAD
+                OUTPUT_VARIABLE git_commit OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET RESULT_VARIABLE git_failed)
+if(NOT git_failed AND git_commit)
+  set(QSHAPE_BUILD_GIT_COMMIT ${git_commit})
+  execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} status --porcelain --untracked-files=no
+                  OUTPUT_VARIABLE git_changes ERROR_QUIET)
+  if(git_changes)
+    string(APPEND QSHAPE_BUILD_GIT_COMMIT "-dirty")
+  endif()
+  execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} symbolic-ref -q HEAD
+                  OUTPUT_VARIABLE git_branch OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  foreach(ref HEAD index packed-refs ${git_branch})
+    execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} rev-parse --path-format=absolute --git-path ${ref}
+                    OUTPUT_VARIABLE ref_path OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+    if(ref_path AND EXISTS ${ref_path})
+      set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${ref_path})
+    endif()
+  endforeach()
+endif()
+string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type)
+string(JOIN " " QSHAPE_BUILD_FLAGS ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${build_type}} ${QSHAPE_COMPILE_OPTIONS})
+string(STRIP "${CMAKE_BUILD_TYPE}: ${QSHAPE_BUILD_FLAGS}" QSHAPE_BUILD_FLAGS)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/build_info.cpp PROPERTIES
+  COMPILE_DEFINITIONS "QSHAPE_BUILD_VERSION=\"${PROJECT_VERSION}\";QSHAPE_BUILD_GIT_COMMIT=\"${QSHAPE_BUILD_GIT_COMMIT}\";QSHAPE_BUILD_COMPILER=\"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\";QSHAPE_BUILD_FLAGS=\"${QSHAPE_BUILD_FLAGS}\""
+  SKIP_PRECOMPILE_HEADERS ON)
+
+include(GNUInstallDirs)
+add_library(qshape ${QSHAPE_CORE_SOURCES})
 add_library(qshape::qshape ALIAS qshape)
 target_include_directories(qshape
-  PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
   PRIVATE ${PROJECT_SOURCE_DIR}/src)
+# Users of the headers compile for the same instruction set: Eigen's
+# alignment, and so the layout of its fixed-size members, depends on it.
+target_compile_options(qshape INTERFACE $<$<BOOL:${QSHAPE_NATIVE}>:-march=native>)
 target_link_libraries(qshape
-  PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES}
-  PRIVATE qshape_flags tomlplusplus::tomlplusplus)
-target_include_directories(qshape PUBLIC ${HDF5_C_INCLUDE_DIRS})
+  PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
+  PRIVATE $<BUILD_INTERFACE:qshape_flags> tomlplusplus::tomlplusplus)
 target_precompile_headers(qshape PRIVATE ${QSHAPE_PCH_HEADERS})
-target_compile_definitions(qshape PUBLIC QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
-  # One training run is single-threaded and deterministic; parallelism comes
-  # from running many runs at once. Without this, Eigen would split its GEMMs
-  # over OpenMP threads (we link OpenMP for the environment batches).
-  EIGEN_DONT_PARALLELIZE)
+# One training run is single-threaded and deterministic; parallelism comes
+# from running many runs at once. Without this, Eigen would split its GEMMs
+# over OpenMP threads (we link OpenMP for the environment batches).
+target_compile_definitions(qshape PUBLIC EIGEN_DONT_PARALLELIZE)
+
+add_library(qshape_io ${QSHAPE_IO_SOURCES})
+add_library(qshape::io ALIAS qshape_io)
+target_include_directories(qshape_io PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(qshape_io PUBLIC ${HDF5_C_INCLUDE_DIRS})
+target_link_libraries(qshape_io PUBLIC qshape ${HDF5_C_LIBRARIES} PRIVATE qshape_flags tomlplusplus::tomlplusplus)
+target_precompile_headers(qshape_io PRIVATE ${QSHAPE_PCH_HEADERS})
 
 file(GLOB QSHAPE_CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/cli/*.cpp)
 add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
 set_target_properties(qshape_cli PROPERTIES OUTPUT_NAME qshape)
-target_link_libraries(qshape_cli PRIVATE qshape::qshape CLI11::CLI11 qshape_flags)
+target_link_libraries(qshape_cli PRIVATE qshape::io CLI11::CLI11 qshape_flags)
 target_precompile_headers(qshape_cli PRIVATE ${QSHAPE_PCH_HEADERS} <CLI/CLI.hpp>)
 target_include_directories(qshape_cli PRIVATE ${PROJECT_SOURCE_DIR}/src/cli)
-# `qshape --version`: the project version and, in a git checkout, the commit
-# the build was configured at.
-execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} rev-parse --short=12 HEAD
-                OUTPUT_VARIABLE QSHAPE_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-set(QSHAPE_VERSION_TEXT "${PROJECT_VERSION}")
-if(QSHAPE_GIT_COMMIT)
-  string(APPEND QSHAPE_VERSION_TEXT " (git ${QSHAPE_GIT_COMMIT})")
-endif()
-set_property(SOURCE ${PROJECT_SOURCE_DIR}/src/cli/main.cpp APPEND PROPERTY COMPILE_DEFINITIONS
-             QSHAPE_VERSION_TEXT="${QSHAPE_VERSION_TEXT}")
-# `qshape report --png` runs tools/plot_results.py from the source tree.
-target_compile_definitions(qshape_cli PRIVATE QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools")
 if(QSHAPE_MPI)
   # Only the CLI talks to MPI (src/cli/mpi_world.cpp); the library does not.
   target_link_libraries(qshape_cli PRIVATE MPI::MPI_C)
@@ -135,8 +176,9 @@ if(QSHAPE_PYTHON)
   endif()
   # The extension links the static library into a shared object. Without
   # semantic interposition the library's code is compiled as it is without PIC.
-  set_target_properties(qshape PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  set_target_properties(qshape qshape_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
   target_compile_options(qshape PRIVATE -fno-semantic-interposition)
+  target_compile_options(qshape_io PRIVATE -fno-semantic-interposition)
 endif()
 
 if(QSHAPE_TESTS)
@@ -149,3 +191,26 @@ endif()
 if(QSHAPE_BENCH)
   add_subdirectory(bench)
 endif()
+
+# `cmake --install` (docs/install.md): the program in bin/, its data (presets,
+# tasks, grids, Gymnasium references) and the plotting tools in
+# share/qshape/, where the program finds them wherever the prefix is moved;
+# the library below io with its headers and a CMake package: find_package(qshape)
+# gives qshape::qshape. The Python package goes in by python/CMakeLists.txt.
+install(TARGETS qshape_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY data/presets data/tasks data/experiments data/reference
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/qshape)
+install(FILES tools/plot_results.py tools/plot_potential.py tools/figure_common.py tools/check_run_file.py
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/qshape/tools)
+foreach(layer ${QSHAPE_CORE_LAYERS})
+  install(DIRECTORY include/qshape/${layer} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qshape)
+endforeach()
+install(TARGETS qshape EXPORT qshapeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+set(QSHAPE_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/qshape)
+install(EXPORT qshapeTargets NAMESPACE qshape:: DESTINATION ${QSHAPE_CMAKE_DIR})
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/qshapeConfig.cmake.in ${PROJECT_BINARY_DIR}/qshapeConfig.cmake
+                              INSTALL_DESTINATION ${QSHAPE_CMAKE_DIR})
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/qshapeConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/qshapeConfig.cmake ${PROJECT_BINARY_DIR}/qshapeConfigVersion.cmake
+        DESTINATION ${QSHAPE_CMAKE_DIR})

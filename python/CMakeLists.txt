@@ -6,9 +6,8 @@ set(QSHAPE_PYTHON_BUILD_DIR ${PROJECT_BINARY_DIR}/python)
 file(GLOB QSHAPE_PYTHON_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/python/*.cpp)
 # NO_EXTRAS: no link-time optimisation (the library is not built for it) and no stripping.
 pybind11_add_module(_qshape MODULE NO_EXTRAS ${QSHAPE_PYTHON_SOURCES})
-target_link_libraries(_qshape PRIVATE qshape::qshape qshape_flags)
+target_link_libraries(_qshape PRIVATE qshape::io qshape_flags)
 target_include_directories(_qshape PRIVATE ${PROJECT_SOURCE_DIR}/src/python)
-target_compile_definitions(_qshape PRIVATE QSHAPE_VERSION="${PROJECT_VERSION}")
 # The library's symbols stay inside the extension.
 target_link_options(_qshape PRIVATE -Wl,--exclude-libs,ALL)
 set_target_properties(_qshape PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${QSHAPE_PYTHON_BUILD_DIR}/qshape)
@@ -32,7 +31,7 @@ if(QSHAPE_TESTS)
   # The C++ side of the bit-for-bit comparisons: steps a batch from the
   # library directly and writes every column (python/tests/vec_trace.cpp).
   add_executable(qshape_vec_trace ${CMAKE_CURRENT_SOURCE_DIR}/tests/vec_trace.cpp)
-  target_link_libraries(qshape_vec_trace PRIVATE qshape::qshape qshape_flags)
+  target_link_libraries(qshape_vec_trace PRIVATE qshape::io qshape_flags)
   set_target_properties(qshape_vec_trace PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${QSHAPE_PYTHON_BUILD_DIR})
 
   # One ctest test per python/tests/test_*.py, run with pytest by the

@@ -12,10 +12,11 @@ file(GLOB QSHAPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test
 foreach(source ${QSHAPE_TEST_SOURCES})
   get_filename_component(name ${source} NAME_WE)
   add_executable(${name} ${source})
-  target_link_libraries(${name} PRIVATE qshape::qshape GTest::gtest_main qshape_flags)
+  target_link_libraries(${name} PRIVATE qshape::io GTest::gtest_main qshape_flags)
   target_compile_definitions(${name} PRIVATE
     QSHAPE_CLI_PATH="$<TARGET_FILE:qshape_cli>"
     QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"
+    QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
     QSHAPE_MPIEXEC="${QSHAPE_TEST_MPIEXEC}")
   add_dependencies(${name} qshape_cli)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
@@ -52,3 +53,15 @@ if(NOT QSHAPE_SANITIZE)
   target_include_directories(qshape_header_check PRIVATE ${PROJECT_SOURCE_DIR}/include)
   target_link_libraries(qshape_header_check PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX qshape_flags)
 endif()
+
+# `cmake --install` into a scratch prefix, moved elsewhere: the moved program
+# trains with its own data, and a find_package(qshape) project builds and runs
+# against it (tests/install/test_install.sh).
+set(QSHAPE_INSTALL_TEST_DIR ${CMAKE_CURRENT_BINARY_DIR}/install_test)
+set(QSHAPE_INSTALL_TEST ${CMAKE_CURRENT_SOURCE_DIR}/install/test_install.sh)
+add_test(NAME Install.Prefix COMMAND ${QSHAPE_INSTALL_TEST} setup ${PROJECT_BINARY_DIR} ${QSHAPE_INSTALL_TEST_DIR})
+add_test(NAME Install.MovedPrefixTrains COMMAND ${QSHAPE_INSTALL_TEST} train ${QSHAPE_INSTALL_TEST_DIR})
+add_test(NAME Install.FindPackageConsumer
+         COMMAND ${QSHAPE_INSTALL_TEST} consumer ${QSHAPE_INSTALL_TEST_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer)
+set_tests_properties(Install.Prefix PROPERTIES FIXTURES_SETUP qshape_installed)
+set_tests_properties(Install.MovedPrefixTrains Install.FindPackageConsumer PROPERTIES FIXTURES_REQUIRED qshape_installed)

@@ -408,7 +408,7 @@ void ExperimentTest::check_report() {
   for (const char* line : {"shaping vs scratch", "shaping vs direct", "direct+shaping vs scratch",
                                   "\n  scratch ", "\n  direct ", "\n  shaping ", "\n  direct+shaping "})
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
-  std::ifstream runs(*dir_ / "report" / "runs.csv");
+  std::ifstream runs(*dir_ / "report" / "run_stats.csv");
   std::size_t lines = 0;
   for (std::string line; std::getline(runs, line);) ++lines;
   EXPECT_EQ(lines, 1 + grid_->runs.size());

@@ -1,6 +1,7 @@
 // Tests of the HDF5 layer (src/io/hdf5_io.cpp).
 #include "qshape/io/hdf5_io.hpp"
 #include "test_support.hpp"
+#include "qshape/core/build_info.hpp"
 #include "qshape/core/eigen.hpp"
 
 #include <gtest/gtest.h>
@@ -197,6 +198,36 @@ TEST_F(Hdf5Test, AttributesRoundTrip) {
   expect_error<std::runtime_error>([&] { root.attr_double("seed"); }, {"'seed'", "int64", "expected a float"});
   expect_error<std::runtime_error>([&] { root.attr_string("gamma"); }, {"'gamma'", "float64", "expected a string"});
   expect_error<std::runtime_error>([&] { root.attr_int("ints"); }, {"'ints'", "5 elements"});
+}
+
+// Every file records the build that wrote it; attributes list by name with their types.
+TEST_F(Hdf5Test, EveryFileRecordsTheBuildAndListsItsAttributes) {
+  const fs::path path = file("provenance.h5");
+  {
+    AtomicFileWriter writer(path);
+    writer.root().set_attr_int("seed", 3);
+    writer.root().set_attr_doubles("pair", std::vector<double>{1, 2});
+    writer.commit();
+  }
+  const Group root = File::open(path).root();
+  std::vector<std::string> names;
+  for (const auto& [name, value] : build_info_fields()) {
+    EXPECT_EQ(root.attr_string(name), value) << name;
+    EXPECT_FALSE(value.empty()) << name;
+    names.push_back(name);
+  }
+  names.insert(names.end(), {"pair", "seed"});
+  std::sort(names.begin(), names.end());
+  EXPECT_EQ(root.attr_names(), names);
+  EXPECT_EQ(root.attr_type("seed"), (std::pair<std::string, std::size_t>{"int64", 1}));
+  EXPECT_EQ(root.attr_type("pair"), (std::pair<std::string, std::size_t>{"float64", 2}));
+  EXPECT_EQ(root.attr_type("qshape_version"), (std::pair<std::string, std::size_t>{"string", 1}));
+  const BuildInfo& build = build_info();
+  EXPECT_EQ(build.version.rfind("0.", 0), 0u) << build.version;
+  EXPECT_TRUE(build.kernel_target.ends_with(QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels"))
+      << build.kernel_target;
+  EXPECT_EQ(build_info_json().front(), '{');
+  EXPECT_NE(build_info_json().find("\"qshape_git_commit\": \"" + build.git_commit + "\""), std::string::npos);
 }
 
 TEST_F(Hdf5Test, GroupsNestExistAndList) {

@@ -529,7 +529,7 @@ TEST_F(ReportTest, CsvFilesHoldEveryRunAndStatistic) {
   const Report report = compute_report(path(), options);
   const fs::path out = dir() / "new" / "csv";  // created with its parent
   write_report_csv(out, report);
-  const std::string runs = read_text(out / "runs.csv");
+  const std::string runs = read_text(out / "run_stats.csv");
   EXPECT_EQ(runs.substr(0, runs.find('\n')), "run_id,cell,method,seed,status,final_return,auc,steps_to_threshold");
   EXPECT_EQ(std::count(runs.begin(), runs.end(), '\n'), static_cast<std::ptrdiff_t>(1 + runs_.size()));
   // scratch seed 1: f = -250, AUC = -300, reaches at 900; the failed run has empty fields.
@@ -634,7 +634,7 @@ TEST_F(ReportTest, CommandPrintsWritesCsvAndRefusesBadInput) {
       << r.output;
   EXPECT_NE(r.output.find(kTd3 + "  (td3: pendulum -> pendulum-restricted, threshold -200"), std::string::npos)
       << r.output;
-  EXPECT_TRUE(fs::exists(file("out/runs.csv")) && fs::exists(file("out/summary.csv")) &&
+  EXPECT_TRUE(fs::exists(file("out/run_stats.csv")) && fs::exists(file("out/summary.csv")) &&
               fs::exists(file("out/comparisons.csv")));
   // Space-separated negative value, family and KEY=X forms.
   const auto family = cli("report results.h5 --threshold-acrobot -150 --threshold " + shell_quote(kTd3 + "=-175"));
@@ -665,6 +665,51 @@ TEST_F(ReportTest, CommandPrintsWritesCsvAndRefusesBadInput) {
   EXPECT_NE(no_python.exit_code, 0);
   EXPECT_NE(no_python.output.find("--png needs /nonexistent/python3"), std::string::npos) << no_python.output;
   EXPECT_FALSE(fs::exists(file("f.png")));
+}
+
+// --csv's tidy tables: runs.csv one row per run with every attribute its own
+// column, curves.csv one row per training episode; existing files need --force.
+TEST_F(ReportTest, CommandWritesTidyTablesAndRefusesToOverwrite) {
+  const auto r = cli("report results.h5 --csv out --resamples 100");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string runs = read_text(file("out/runs.csv"));
+  EXPECT_EQ(runs.substr(0, runs.find('\n')),
+            "run,run_id,cell,role,algo,source_task,target_task,method,base_method,potential,terminal_potential,seed,"
+            "task,status,message,episodes,config,direct_optimizer,model_hash,source_run,total_steps,updates,wall_time");
+  EXPECT_EQ(std::count(runs.begin(), runs.end(), '\n'), static_cast<std::ptrdiff_t>(1 + runs_.size()));
+  // Run 7 is scratch seed 1; the file has no /summary cell attributes, so the cell comes from its runs.
+  EXPECT_NE(runs.find("\n7," + kDqn + "/scratch/seed1," + kDqn + ",target,dqn,acrobot,acrobot-restricted,scratch,"
+                      "scratch,,,1,acrobot-restricted,complete,,10,,,,0,1000,1000,1.0\n"),
+            std::string::npos) << runs;
+  EXPECT_NE(runs.find("\n2," + kTd3 + "/source/seed0," + kTd3 + ",source,td3,pendulum,pendulum-restricted,source,"
+                      "source,,,0,pendulum,complete,,5,"),
+            std::string::npos) << runs;
+  // No method attributes in this file: they come from the label (direct methods start a fresh optimiser).
+  EXPECT_NE(runs.find(",direct+shaping,direct+shaping,z,zero,2,acrobot-restricted,failed,it broke,0,,fresh,"),
+            std::string::npos) << runs;
+  const std::string curves = read_text(file("out/curves.csv"));
+  EXPECT_EQ(curves.substr(0, curves.find('\n')),
+            "run_id,cell,algo,source_task,target_task,method,potential,seed,episode,end_step,return,length");
+  // 2 x 10 + 5 source episodes, 3 x 3 x 10 + 2 x 10 dqn targets, 5 td3 target episodes.
+  EXPECT_EQ(std::count(curves.begin(), curves.end(), '\n'), 1 + 140);
+  // Scratch seed 1, episode 3: return -390 + 20 * 2, ended at step 300; returns always read as reals.
+  EXPECT_NE(curves.find("\n" + kDqn + "/scratch/seed1," + kDqn + ",dqn,acrobot,acrobot-restricted,scratch,,1,3,300,"
+                        "-350.0,100\n"),
+            std::string::npos) << curves;
+
+  const auto again = cli("report results.h5 --csv out --resamples 100");
+  EXPECT_EQ(again.exit_code, 1);
+  EXPECT_NE(again.output.find("--csv 'out/run_stats.csv' exists; pass --force to replace it"), std::string::npos)
+      << again.output;
+  for (const std::string& name : report_csv_files()) fs::remove(file("out") / name);
+  const auto tidy_left = cli("report results.h5 --csv out --resamples 100");
+  EXPECT_NE(tidy_left.output.find("--csv 'out/runs.csv' exists"), std::string::npos) << tidy_left.output;
+  EXPECT_FALSE(fs::exists(file("out/run_stats.csv")));  // refused before anything was written
+  std::ofstream(file("out/curves.csv")) << "stale";
+  const auto forced = cli("report results.h5 --csv out --resamples 100 --force");
+  ASSERT_EQ(forced.exit_code, 0) << forced.output;
+  EXPECT_EQ(read_text(file("out/curves.csv")), curves);
+  EXPECT_EQ(read_text(file("out/runs.csv")), runs);
 }
 
 TEST_F(ReportTest, CommandDrawsTheFigure) {

@@ -7,11 +7,13 @@
         the shaping potential of a trained source: .phi(obs[, torques])
     read_results(path) -> (runs, curves)
         a results file of `qshape experiment` as two pandas DataFrames
+    build_info
+        the build's version, git commit, compiler, flags and kernel target (as files record them)
 
 The reference is docs/python.md.
 """
 
-from ._qshape import Potential, VecEnv, __version__, make_vec, task_names
+from ._qshape import Potential, VecEnv, __version__, build_info, make_vec, task_names
 from .results import parse_method, read_results
 
-__all__ = ["Potential", "VecEnv", "__version__", "make_vec", "parse_method", "read_results", "task_names"]
+__all__ = ["Potential", "VecEnv", "__version__", "build_info", "make_vec", "parse_method", "read_results", "task_names"]

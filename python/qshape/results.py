@@ -74,14 +74,30 @@ def _cells(f):
     return cells
 
 
+def _cells_from_runs(runs, cells):
+    """Adds the cells neither /summary nor the grid describes, from their runs' attributes: algo and
+    source_task, and target_task the task of the cell's first target run ("" if it has none)."""
+    found = {}
+    for i in range(len(runs)):
+        attrs = runs[str(i)].attrs
+        cell = _text(attrs.get("cell"))
+        if cell in cells or not all(k in attrs for k in ("algo", "source_task", "task")):
+            continue
+        entry = found.setdefault(cell, [_text(attrs["algo"]), _text(attrs["source_task"]), ""])
+        if not entry[2] and _text(attrs.get("role")) == "target":
+            entry[2] = _text(attrs["task"])
+    cells.update({cell: tuple(entry) for cell, entry in found.items()})
+
+
 def read_results(path):
     """The runs and learning curves of a results file, as two DataFrames.
 
     runs: one row per run (in /runs order), every attribute of /runs/<i> its
-    own column, with the cell split into algo, source_task and target_task,
-    the method label into base_method, potential and terminal_potential
-    (the run's attributes, or parse_method for runs without them: "" where
-    a method has none), `run` the index i and `episodes` the training
+    own column, with the cell split into algo, source_task and target_task
+    (from /summary, else the grid, else the cell's runs),
+    the method label into base_method, potential, terminal_potential and
+    direct_optimizer (the run's attributes, or from parse_method for runs
+    without them: "" where a method has none), `run` the index i and `episodes` the training
     episodes.
     curves: long format, one row per training episode of every run: run_id,
     cell, algo, source_task, target_task, method, potential, seed, episode
@@ -110,6 +126,7 @@ def read_results(path):
         cells = _cells(f)
         rows, curves = [], []
         groups = f["runs"] if "runs" in f else {}
+        _cells_from_runs(groups, cells)
         for i in range(len(groups)):
             group = groups[str(i)]
             row = {key: _plain(value) for key, value in group.attrs.items()}
@@ -117,10 +134,12 @@ def read_results(path):
             cell = row.get("cell")
             if cell not in cells:
                 raise ValueError(f"{path}: run {i} ({row.get('run_id')}) belongs to cell {cell!r}, "
-                                 "which neither /summary nor the grid describes")
+                                 "which neither /summary, the grid nor its runs describe")
             row["algo"], row["source_task"], row["target_task"] = cells[cell]
-            for key, value in zip(("base_method", "potential", "terminal_potential"), parse_method(row["method"])):
+            parts = parse_method(row["method"])
+            for key, value in zip(("base_method", "potential", "terminal_potential"), parts):
                 row.setdefault(key, value)  # target runs carry them; sources and older files do not
+            row.setdefault("direct_optimizer", "fresh" if parts[0] in ("direct", "direct+shaping") else "")
             train = group.get("curves/train")
             returns = train["episode_return"][:] if train is not None else np.zeros(0)
             row["episodes"] = len(returns)

@@ -1,5 +1,7 @@
 """qshape.read_results on a tiny grid run by `qshape experiment` (seconds)."""
 
+import re
+
 import h5py
 import numpy as np
 import pandas as pd
@@ -111,6 +113,25 @@ def test_curves_are_every_training_episode_in_long_format(results):
     per_cell = curves.groupby(["cell", "method"]).size()
     assert set(per_cell.index.get_level_values("cell")) == {DQN_CELL, "tiny-pendulum"}
     assert isinstance(curves, pd.DataFrame)
+
+
+def test_report_csv_writes_the_same_tables(cli, results):
+    runs, curves = qshape.read_results(results)
+    out = results.parent / "csv"
+    run_cli(cli, "report", str(results), "--csv", str(out), "--resamples", "100", cwd=results.parent)
+    # keep_default_na: empty fields are "" (as read_results has them), not NaN; round_trip: exact reals.
+    read = {name: pd.read_csv(out / f"{name}.csv", keep_default_na=False, float_precision="round_trip")
+            for name in ("runs", "curves")}
+    pd.testing.assert_frame_equal(read["runs"], runs)
+    pd.testing.assert_frame_equal(read["curves"], curves)
+    assert len(read["curves"]) == runs["episodes"].sum() > 0
+    assert "\n" in runs.at[0, "config"]  # multi-line attributes survive the quoting
+
+
+def test_results_file_records_the_build(results):
+    with h5py.File(results, "r") as f:
+        assert {key: f.attrs[key] for key in qshape.build_info} == qshape.build_info
+        assert re.match(r"\w*: ", f.attrs["qshape_compile_flags"])  # the build type, then the flags
 
 
 def test_read_results_refuses_other_files(results, tmp_path):

@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include "qshape/core/data_dir.hpp"
 #include "qshape/nn/loss.hpp"
 #include "qshape/envs/pendulum.hpp"
 
@@ -180,7 +181,7 @@ ActorCriticConfig actor_critic_defaults(const std::string& algo) {
 
 ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string& name) {
   ActorCriticConfig config = actor_critic_defaults(algo);
-  const std::filesystem::path path = std::filesystem::path(QSHAPE_DATA_DIR) / "presets" / algo / (name + ".toml");
+  const std::filesystem::path path = data_path("presets") / algo / (name + ".toml");
   if (!std::filesystem::exists(path)) {
     std::string known;
     for (const auto& e : std::filesystem::directory_iterator(path.parent_path()))

@@ -6,6 +6,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "qshape/core/data_dir.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/nn/loss.hpp"
 
@@ -141,7 +142,7 @@ const SettingsSchema<DqnConfig>& DqnConfig::schema() {
 }
 
 DqnConfig dqn_preset(const std::string& name) {
-  const std::filesystem::path path = std::filesystem::path(QSHAPE_DATA_DIR) / "presets" / "dqn" / (name + ".toml");
+  const std::filesystem::path path = data_path("presets") / "dqn" / (name + ".toml");
   if (!std::filesystem::exists(path)) {
     std::string known;
     for (const auto& e : std::filesystem::directory_iterator(path.parent_path()))

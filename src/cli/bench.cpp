@@ -1,4 +1,4 @@
-// qshape bench nn|envs|potential [--json FILE]
+// qshape bench nn|envs|potential|train [--json FILE]; the JSON records the build (core/build_info.hpp)
 #include <cstdio>
 #include <fstream>
 #include <stdexcept>
@@ -11,6 +11,7 @@
 #include "qshape/bench/potential_benchmark.hpp"
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/bench/train_bench.hpp"
+#include "qshape/core/build_info.hpp"
 
 namespace qshape::cli {
 
@@ -34,7 +35,7 @@ void run_bench_nn(const std::string& json) {
     std::printf("%-52s %14.1f %10.1f %11.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
                 100.0 * r.gflops / gemm);
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"nn\",\n  \"results\": [\n";
+    out << "{\n  \"benchmark\": \"nn\",\n  \"build\": " << build_info_json() << ",\n  \"results\": [\n";
     for (std::size_t i = 0; i < results.size(); ++i) {
       const auto& r = results[i];
       out << "    {\"name\": \"" << r.name << "\", \"microseconds_per_update\": " << r.microseconds_per_update
@@ -60,7 +61,8 @@ void run_bench_envs(const std::string& json, int repetitions) {
   }
   bench::print_env_bench_table(std::cout, results, memcpy_gbs);
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"envs\",\n  \"memcpy_gb_per_second\": " << memcpy_gbs << ",\n  \"results\": [\n";
+    out << "{\n  \"benchmark\": \"envs\",\n  \"build\": " << build_info_json()
+        << ",\n  \"memcpy_gb_per_second\": " << memcpy_gbs << ",\n  \"results\": [\n";
     for (std::size_t i = 0; i < results.size(); ++i) {
       const auto& r = results[i];
       out << "    {\"env\": \"" << bench::to_string(r.config.env) << "\", \"precision\": \""
@@ -97,7 +99,8 @@ void run_bench_train(const std::string& json, int repetitions) {
                 r.plain_seconds, r.shaped_seconds, r.plain_updates_per_second, r.shaped_updates_per_second,
                 100.0 * r.shaping_cost());
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"train\",\n  \"repetitions\": " << repetitions << ",\n  \"results\": [\n";
+    out << "{\n  \"benchmark\": \"train\",\n  \"build\": " << build_info_json() << ",\n  \"repetitions\": "
+        << repetitions << ",\n  \"results\": [\n";
     for (std::size_t i = 0; i < results.size(); ++i) {
       const auto& r = results[i];
       out << "    {\"name\": \"" << r.name << "\", \"steps\": " << r.steps << ", \"updates\": " << r.updates

@@ -33,6 +33,7 @@ void add_bench_command(CLI::App& app);
 void add_train_command(CLI::App& app);
 void add_eval_command(CLI::App& app);
 void add_sample_z_command(CLI::App& app);
+void add_export_minari_command(CLI::App& app);
 void add_potential_command(CLI::App& app);
 void add_experiment_command(CLI::App& app);
 void add_report_command(CLI::App& app);

@@ -10,6 +10,7 @@
 #include <iostream>
 
 #include "exit_codes.hpp"
+#include "qshape/core/data_dir.hpp"
 
 namespace qshape::cli {
 
@@ -192,8 +193,15 @@ std::string unknown_name(const std::string& what, const std::string& word, const
 CLI::Validator one_of(const std::string& what, const std::vector<std::string>& names) {
   return CLI::Validator(
       [what, names](const std::string& value) {
-        return std::find(names.begin(), names.end(), value) != names.end() ? std::string()
-                                                                            : unknown_name(what, value, names);
+        if (std::find(names.begin(), names.end(), value) != names.end()) return std::string();
+        if (names.empty() && what == "algo") {  // the algorithms are the data directory's presets/
+          try {
+            data_path("presets");
+          } catch (const std::exception& e) {
+            return std::string(e.what());
+          }
+        }
+        return unknown_name(what, value, names);
       },
       "");
 }
@@ -205,11 +213,11 @@ std::string joined(const std::vector<std::string>& names) {
 }
 
 std::vector<std::string> algo_names() {
-  return directory_names(std::filesystem::path(QSHAPE_DATA_DIR) / "presets", true);
+  return directory_names(data_dir() / "presets", true);
 }
 
 std::vector<std::string> preset_names(const std::string& algo) {
-  return directory_names(std::filesystem::path(QSHAPE_DATA_DIR) / "presets" / algo, false);
+  return directory_names(data_dir() / "presets" / algo, false);
 }
 
 std::string presets_by_algo() {

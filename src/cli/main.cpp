@@ -8,6 +8,7 @@
 #include "conventions.hpp"
 #include "exit_codes.hpp"
 #include "mpi_world.hpp"
+#include "qshape/core/build_info.hpp"
 
 int main(int argc, char** argv) {
   using namespace qshape::cli;
@@ -16,7 +17,10 @@ int main(int argc, char** argv) {
   std::signal(SIGXFSZ, SIG_IGN);
   restore_default_signals();
   CLI::App app{"qshape: batched simulation and training for transfer RL across action spaces", "qshape"};
-  app.set_version_flag("--version", "qshape " QSHAPE_VERSION_TEXT);
+  const qshape::BuildInfo& build = qshape::build_info();
+  app.set_version_flag("--version", "qshape " + build.version + " (git " + build.git_commit + ")\ncompiler: " +
+                                        build.compiler + "\nflags: " + build.compile_flags + "\nkernels: " +
+                                        build.kernel_target + " (" + build.isa_features + ")");
   app.require_subcommand(1);
   // Before the subcommands, which copy it.
   app.footer("Exit status: 0 done, 1 error, 2 usage error, 3 some runs of a grid failed, 128 + N stopped by "
@@ -26,6 +30,7 @@ int main(int argc, char** argv) {
   add_train_command(app);
   add_eval_command(app);
   add_sample_z_command(app);
+  add_export_minari_command(app);
   add_potential_command(app);
   add_experiment_command(app);
   add_report_command(app);

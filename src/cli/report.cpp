@@ -1,4 +1,4 @@
-// qshape report results.h5 [--png FIGURE.png] [--csv DIR] [--threshold-<algo|family> X] [--threshold KEY=X]
+// qshape report results.h5 [--png FIGURE.png] [--csv DIR [--force]] [--threshold-<algo|family> X] [--threshold KEY=X]
 //               [--json FILE]
 #include <sys/wait.h>
 
@@ -11,14 +11,13 @@
 #include "commands.hpp"
 #include "conventions.hpp"
 #include "json.hpp"
+#include "qshape/core/data_dir.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/experiment/report.hpp"
+#include "qshape/experiment/tidy_results.hpp"
+#include "qshape/io/output_guard.hpp"
 #include "qshape/envs/task.hpp"
-
-#ifndef QSHAPE_TOOLS_DIR
-#error "QSHAPE_TOOLS_DIR (the tools/ directory holding plot_results.py) must be defined"
-#endif
 
 namespace qshape::cli {
 
@@ -28,6 +27,7 @@ struct ReportCommandOptions {
   std::string results;
   std::string png;
   std::string csv;
+  bool force = false;  // replace existing CSV files
   std::map<std::string, double> shortcuts;  // --threshold-<key>
   std::vector<std::string> thresholds;      // --threshold KEY=X
   std::size_t resamples = 10000;
@@ -79,11 +79,15 @@ std::string plotting_python() {
   return chosen != nullptr && *chosen ? chosen : "/usr/bin/python3";
 }
 
-std::string plotting_script() { return std::string(QSHAPE_TOOLS_DIR) + "/plot_results.py"; }
+std::string plotting_script() { return (tools_dir() / "plot_results.py").string(); }
+
+// The tidy tables --csv writes next to the report's files (the tables of qshape.read_results).
+const std::vector<std::string> kTidyFiles{"runs.csv", "curves.csv"};
 
 // Everything --png and --csv need, checked before the report is computed: the
-// figure's directory and format, the plotting tools, the CSV directory.
-void check_outputs(const std::string& png, const std::string& csv) {
+// figure's directory and format, the plotting tools, the CSV directory and
+// that none of its files exists unless --force.
+void check_outputs(const std::string& png, const std::string& csv, bool force) {
   namespace fs = std::filesystem;
   if (!png.empty()) {
     const fs::path path(png);
@@ -108,6 +112,9 @@ void check_outputs(const std::string& png, const std::string& csv) {
       throw std::runtime_error("--csv " + csv + ": exists and is not a directory");
     const fs::path parent = dir.has_parent_path() ? dir.parent_path() : fs::path(".");
     if (!fs::is_directory(parent)) throw std::runtime_error("--csv " + csv + ": no directory " + parent.string());
+    std::vector<std::string> files = report_csv_files();
+    files.insert(files.end(), kTidyFiles.begin(), kTidyFiles.end());
+    for (const std::string& file : files) check_not_existing("--csv", dir / file, force);
   }
 }
 
@@ -236,9 +243,11 @@ void run(const ReportCommandOptions& o) {
         throw UsageError("--threshold " + key + "=...: " + unknown_name("key", key, keys) + "; a key is a cell, an "
                          "algorithm or a task family");
   }
-  check_outputs(o.png, o.csv);
+  check_outputs(o.png, o.csv, o.force);
   JsonOutput json(o.json);
   const Report report = compute_report(o.results, options);
+  // Read before any output is written, so that a file it refuses leaves no CSV behind.
+  const TidyResults tidy = o.csv.empty() ? TidyResults{} : read_tidy_results(o.results);
   std::optional<ComputeReport> compute;
   if (o.compute) compute = compute_flop_limit(o.results, gemm_gflops_now());
   if (!json.to_stdout()) {
@@ -249,8 +258,10 @@ void run(const ReportCommandOptions& o) {
   if (json.active()) write_json(json.stream(), report, compute ? &*compute : nullptr);
   if (!o.csv.empty()) {
     write_report_csv(o.csv, report);
+    write_tidy_csv(std::filesystem::path(o.csv) / kTidyFiles[0], tidy.runs);
+    write_tidy_csv(std::filesystem::path(o.csv) / kTidyFiles[1], tidy.curves);
     std::cerr << "wrote " << o.csv
-              << "/{runs,summary,comparisons,aggregates,aggregate_comparisons,profiles}.csv\n";
+              << "/{runs,curves,run_stats,summary,comparisons,aggregates,aggregate_comparisons,profiles}.csv\n";
   }
   if (!o.png.empty()) {
     if (!o.csv.empty()) return draw_figure(o.results, o.png, o.csv);
@@ -276,7 +287,10 @@ void add_report_command(CLI::App& app) {
   auto o = std::make_shared<ReportCommandOptions>();
   cmd->add_option("results", o->results, "results file written by qshape experiment")->required();
   cmd->add_option("--png", o->png, "also draw the figure (tools/plot_results.py, needs python3-h5py, matplotlib)");
-  cmd->add_option("--csv", o->csv, "also write DIR/runs.csv, DIR/summary.csv, DIR/comparisons.csv");
+  cmd->add_option("--csv", o->csv, "also write DIR/runs.csv and DIR/curves.csv (the runs and learning curves as tidy "
+                                   "tables, as qshape.read_results), DIR/run_stats.csv, DIR/summary.csv, "
+                                   "DIR/comparisons.csv and the aggregates");
+  cmd->add_flag("--force", o->force, "replace existing files in the --csv directory");
   const auto algos = algo_names();
   std::vector<std::string> shortcut_keys = algos;
   for (const auto& family : family_names()) shortcut_keys.push_back(family);

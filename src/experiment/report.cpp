@@ -3,15 +3,13 @@
 #include "qshape/experiment/report.hpp"
 
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
-#include <fstream>
 #include <limits>
 #include <set>
 #include <stdexcept>
 
+#include "csv.hpp"
 #include "qshape/experiment/experiment_config.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/bench/nn_bench.hpp"
@@ -281,50 +279,14 @@ std::string with_ci(const Estimate& e, const char* format = "%.1f") {
 
 std::string steps_text(const std::optional<double>& s) { return s ? num(*s, "%.0f") : "never"; }
 
-// ---- CSV --------------------------------------------------------------------
+std::string csv_optional(const std::optional<double>& v) { return v ? csv::number(*v) : ""; }
 
-std::string csv_field(const std::string& text) {
-  if (text.find_first_of(",\"\n\r") == std::string::npos) return text;
-  std::string quoted = "\"";
-  for (char ch : text) quoted += ch == '"' ? std::string("\"\"") : std::string(1, ch);
-  return quoted + "\"";
-}
-
-// Shortest text that reads back as the same double; empty for NaN.
-std::string csv_number(double v) {
-  if (std::isnan(v)) return "";
-  char text[64];
-  const auto end = std::to_chars(text, text + sizeof text, v).ptr;
-  return std::string(text, end);
-}
-
-std::string csv_optional(const std::optional<double>& v) { return v ? csv_number(*v) : ""; }
-
-class CsvFile {
- public:
-  explicit CsvFile(fs::path path) : path_(std::move(path)), out_(path_) {
-    if (!out_) throw std::runtime_error("cannot write " + path_.string() + ": " + std::strerror(errno));
-  }
-  void row(const std::vector<std::string>& fields) {
-    for (std::size_t i = 0; i < fields.size(); ++i) out_ << (i ? "," : "") << csv_field(fields[i]);
-    out_ << "\n";
-  }
-  void close() {
-    out_.close();
-    if (!out_) throw std::runtime_error("cannot write " + path_.string() + ": write failed");
-  }
-
- private:
-  fs::path path_;
-  std::ofstream out_;
-};
-
-void summary_row(CsvFile& csv, const CellReport& cell, const MethodReport& m) {
+void summary_row(csv::File& csv, const CellReport& cell, const MethodReport& m) {
   csv.row({cell.name, m.method, m.task, std::to_string(m.runs), std::to_string(m.complete),
-           std::to_string(m.final_return.n), csv_number(m.final_return.mean), csv_number(m.final_return.ci.low),
-           csv_number(m.final_return.ci.high), csv_number(m.final_return.std), std::to_string(m.auc.n),
-           csv_number(m.auc.mean), csv_number(m.auc.ci.low), csv_number(m.auc.ci.high), csv_number(m.auc.std),
-           csv_number(m.auc_from_step), csv_number(m.auc_to_step), csv_number(cell.threshold),
+           std::to_string(m.final_return.n), csv::number(m.final_return.mean), csv::number(m.final_return.ci.low),
+           csv::number(m.final_return.ci.high), csv::number(m.final_return.std), std::to_string(m.auc.n),
+           csv::number(m.auc.mean), csv::number(m.auc.ci.low), csv::number(m.auc.ci.high), csv::number(m.auc.std),
+           csv::number(m.auc_from_step), csv::number(m.auc_to_step), csv::number(cell.threshold),
            std::to_string(m.reached), csv_optional(m.median_steps)});
 }
 
@@ -607,6 +569,12 @@ void print_report(std::ostream& out, const Report& report) {
   print_aggregates(out, report, mw, pw, level);
 }
 
+const std::vector<std::string>& report_csv_files() {
+  static const std::vector<std::string> files{"run_stats.csv",  "summary.csv", "comparisons.csv", "aggregates.csv",
+                                              "aggregate_comparisons.csv", "profiles.csv"};
+  return files;
+}
+
 void write_report_csv(const fs::path& dir, const Report& report) {
   std::error_code error;
   if (fs::exists(dir, error) && !fs::is_directory(dir, error))
@@ -614,14 +582,14 @@ void write_report_csv(const fs::path& dir, const Report& report) {
   fs::create_directories(dir, error);
   if (error) throw std::runtime_error("cannot create directory " + dir.string() + ": " + error.message());
 
-  CsvFile runs(dir / "runs.csv");
+  csv::File runs(dir / "run_stats.csv");
   runs.row({"run_id", "cell", "method", "seed", "status", "final_return", "auc", "steps_to_threshold"});
   for (const ReportRun& r : report.runs)
-    runs.row({r.run_id, r.cell, r.method, std::to_string(r.seed), r.status, csv_number(r.final_return),
-              csv_number(r.auc), csv_optional(r.steps_to_threshold)});
+    runs.row({r.run_id, r.cell, r.method, std::to_string(r.seed), r.status, csv::number(r.final_return),
+              csv::number(r.auc), csv_optional(r.steps_to_threshold)});
   runs.close();
 
-  CsvFile summary(dir / "summary.csv");
+  csv::File summary(dir / "summary.csv");
   summary.row({"cell", "method", "task", "runs", "complete", "final_n", "final_mean", "final_ci_low", "final_ci_high",
                "final_std", "auc_n", "auc_mean", "auc_ci_low", "auc_ci_high", "auc_std", "auc_from_step",
                "auc_to_step", "threshold", "reached", "median_steps_to_threshold"});
@@ -631,39 +599,39 @@ void write_report_csv(const fs::path& dir, const Report& report) {
   }
   summary.close();
 
-  CsvFile comparisons(dir / "comparisons.csv");
+  csv::File comparisons(dir / "comparisons.csv");
   comparisons.row({"cell", "metric", "method", "baseline", "n_method", "n_baseline", "mean_method", "mean_baseline",
                    "difference", "ci_low", "ci_high", "probability_of_improvement", "paired"});
   for (const CellReport& cell : report.cells)
     for (const Comparison& c : cell.comparisons)
       comparisons.row({cell.name, c.metric, c.method, c.baseline, std::to_string(c.n_method),
-                       std::to_string(c.n_baseline), csv_number(c.mean_method), csv_number(c.mean_baseline),
-                       csv_number(c.difference), csv_number(c.ci.low), csv_number(c.ci.high),
-                       csv_number(c.probability_of_improvement), c.paired ? "1" : "0"});
+                       std::to_string(c.n_baseline), csv::number(c.mean_method), csv::number(c.mean_baseline),
+                       csv::number(c.difference), csv::number(c.ci.low), csv::number(c.ci.high),
+                       csv::number(c.probability_of_improvement), c.paired ? "1" : "0"});
   comparisons.close();
 
   const Aggregates& a = report.aggregates;
-  CsvFile aggregates(dir / "aggregates.csv");
+  csv::File aggregates(dir / "aggregates.csv");
   aggregates.row({"metric", "method", "cells", "runs", "iqm", "ci_low", "ci_high"});
   for (const AggregateMethod& m : a.methods)
-    aggregates.row({m.metric, m.method, std::to_string(m.cells), std::to_string(m.runs), csv_number(m.iqm),
-                    csv_number(m.ci.low), csv_number(m.ci.high)});
+    aggregates.row({m.metric, m.method, std::to_string(m.cells), std::to_string(m.runs), csv::number(m.iqm),
+                    csv::number(m.ci.low), csv::number(m.ci.high)});
   aggregates.close();
 
-  CsvFile aggregate_comparisons(dir / "aggregate_comparisons.csv");
+  csv::File aggregate_comparisons(dir / "aggregate_comparisons.csv");
   aggregate_comparisons.row(
       {"metric", "method", "baseline", "cells", "paired_cells", "probability_of_improvement", "ci_low", "ci_high"});
   for (const AggregateComparison& c : a.comparisons)
     aggregate_comparisons.row({c.metric, c.method, c.baseline, std::to_string(c.cells), std::to_string(c.paired_cells),
-                               csv_number(c.probability_of_improvement), csv_number(c.ci.low), csv_number(c.ci.high)});
+                               csv::number(c.probability_of_improvement), csv::number(c.ci.low), csv::number(c.ci.high)});
   aggregate_comparisons.close();
 
-  CsvFile profiles(dir / "profiles.csv");
+  csv::File profiles(dir / "profiles.csv");
   profiles.row({"metric", "method", "tau", "fraction", "fraction_low", "fraction_high"});
   for (const AggregateMethod& m : a.methods)
     for (std::size_t t = 0; t < a.taus.size(); ++t)
-      profiles.row({m.metric, m.method, csv_number(a.taus[t]), csv_number(m.profile[t]), csv_number(m.profile_low[t]),
-                    csv_number(m.profile_high[t])});
+      profiles.row({m.metric, m.method, csv::number(a.taus[t]), csv::number(m.profile[t]), csv::number(m.profile_low[t]),
+                    csv::number(m.profile_high[t])});
   profiles.close();
 }
 

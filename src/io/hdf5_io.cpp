@@ -1,5 +1,7 @@
 #include "qshape/io/hdf5_io.hpp"
 
+#include "qshape/core/build_info.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -248,6 +250,25 @@ bool Node::has_attr(std::string_view name) const {
   const htri_t exists = H5Aexists(id(), std::string(name).c_str());
   if (exists < 0) fail(id(), "cannot look up attribute '" + std::string(name) + "'");
   return exists > 0;
+}
+
+std::vector<std::string> Node::attr_names() const {
+  std::vector<std::string> names;
+  const auto collect = [](hid_t, const char* name, const H5A_info_t*, void* out) -> herr_t {
+    static_cast<std::vector<std::string>*>(out)->emplace_back(name);
+    return 0;
+  };
+  hsize_t index = 0;
+  if (H5Aiterate2(id(), H5_INDEX_NAME, H5_ITER_INC, &index, collect, &names) < 0)
+    fail(id(), "cannot list attributes");
+  return names;
+}
+
+std::pair<std::string, std::size_t> Node::attr_type(std::string_view name) const {
+  const AttributeHandle attr = open_attr(*this, name);
+  const DatatypeHandle type(H5Aget_type(attr.get()));
+  const DataspaceHandle space(H5Aget_space(attr.get()));
+  return {type_name(type.get()), static_cast<std::size_t>(H5Sget_simple_extent_npoints(space.get()))};
 }
 
 void Node::set_attr_string(std::string_view name, std::string_view value) const {
@@ -542,6 +563,7 @@ AtomicFileWriter::AtomicFileWriter(fs::path path) : path_(std::move(path)) {
     discard();
     fail_file("cannot create HDF5 file", temp_path_, "for '" + path_.string() + "'");
   }
+  write_provenance(root());
 }
 
 AtomicFileWriter::AtomicFileWriter(AtomicFileWriter&& other) noexcept
@@ -597,6 +619,10 @@ void AtomicFileWriter::commit() {
 }
 
 // ---- Schema ---------------------------------------------------------------------
+
+void write_provenance(const Node& node) {
+  for (const auto& [name, value] : build_info_fields()) node.set_attr_string(name, value);
+}
 
 void write_format(const Node& node, std::string_view format, std::int64_t version) {
   node.set_attr_string("qshape_format", format);

@@ -9,6 +9,7 @@
 #include "qshape/kernels/mlp_kernels.hpp"
 
 #include "qshape/core/aligned.hpp"
+#include "qshape/core/build_info.hpp"
 
 #include <algorithm>
 #include <array>
@@ -19,11 +20,8 @@
 #if defined(__SSE__)
 #include <xmmintrin.h>
 #endif
-#if defined(__AVX512F__) && defined(__FMA__)
+#if QSHAPE_AVX512_KERNELS
 #include <immintrin.h>
-#define QSHAPE_MLP_AVX512 1
-#else
-#define QSHAPE_MLP_AVX512 0
 #endif
 
 namespace qshape::kernels {
@@ -120,7 +118,7 @@ void dense_input_grad_relu_eigen(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w,
 
 // ---------------------------------------------------------------- AVX-512 path
 
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
 namespace avx512 {
 
 using Index = Eigen::Index;
@@ -534,7 +532,7 @@ void input_grad(MatrixRef<float> dx, ConstMatrixRef<float> w, ConstMatrixRef<flo
 
 template <class Scalar>
 constexpr bool use_avx512() {
-  return QSHAPE_MLP_AVX512 && std::is_same_v<Scalar, float>;
+  return QSHAPE_AVX512_KERNELS && std::is_same_v<Scalar, float>;
 }
 
 }  // namespace
@@ -542,7 +540,7 @@ constexpr bool use_avx512() {
 template <class Scalar>
 void dense_forward(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> x,
                    ConstVectorRef<Scalar> b, bool relu) {
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
   if constexpr (use_avx512<Scalar>()) {
     avx512::forward(y, w, x, b, relu);
     return;
@@ -554,7 +552,7 @@ void dense_forward(MatrixRef<Scalar> y, ConstMatrixRef<Scalar> w, ConstMatrixRef
 template <class Scalar>
 void dense_param_grad(MatrixRef<Scalar> dw, VectorRef<Scalar> db, ConstMatrixRef<Scalar> dy,
                       ConstMatrixRef<Scalar> x, bool accumulate) {
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
   if constexpr (use_avx512<Scalar>()) {
     avx512::param_grad(dw, db, dy, x, accumulate);
     return;
@@ -565,7 +563,7 @@ void dense_param_grad(MatrixRef<Scalar> dw, VectorRef<Scalar> db, ConstMatrixRef
 
 template <class Scalar>
 void dense_input_grad(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy) {
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
   if constexpr (use_avx512<Scalar>()) {
     avx512::input_grad(dx, w, dy, nullptr, 0);
     return;
@@ -577,7 +575,7 @@ void dense_input_grad(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatri
 template <class Scalar>
 void dense_input_grad_relu(MatrixRef<Scalar> dx, ConstMatrixRef<Scalar> w, ConstMatrixRef<Scalar> dy,
                            ConstMatrixRef<Scalar> x) {
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
   if constexpr (use_avx512<Scalar>()) {
     avx512::input_grad(dx, w, dy, x.data(), x.outerStride());
     return;
@@ -595,7 +593,7 @@ void adam_update(Scalar* p, Scalar* m, Scalar* v, const Scalar* g, const AdamCoe
   const auto neg_step = static_cast<Scalar>(-c.step);
   const auto eps = static_cast<Scalar>(c.eps);
   const FlushDenormals flush;
-#if QSHAPE_MLP_AVX512
+#if QSHAPE_AVX512_KERNELS
   if constexpr (use_avx512<Scalar>()) {
     // One pass over the arena, 16 parameters per step (the last masked).
     const __m512 b1 = _mm512_set1_ps(beta1), b2 = _mm512_set1_ps(beta2);

@@ -21,6 +21,7 @@
 #include <utility>
 
 #include "bindings.hpp"
+#include "qshape/core/build_info.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/io/task_file.hpp"
@@ -476,7 +477,10 @@ PYBIND11_MODULE(_qshape, m) {
   namespace py = pybind11;
   using namespace qshape::python;
   m.doc() = "qshape's environment batches and shaping potentials (docs/python.md)";
-  m.attr("__version__") = QSHAPE_VERSION;
+  m.attr("__version__") = qshape::build_info().version;
+  py::dict build;
+  for (const auto& [name, value] : qshape::build_info_fields()) build[py::str(name)] = value;
+  m.attr("build_info") = build;
 
   py::class_<VecEnv>(m, "VecEnv",
                      "A batch of environments of one task, stepped together in C++ (same-step autoreset, as "

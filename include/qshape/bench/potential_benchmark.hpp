@@ -34,6 +34,7 @@
 #include "qshape/bench/env_benchmark.hpp"  // median
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/nn/potential_model.hpp"
+#include "qshape/core/build_info.hpp"
 #include "qshape/core/rng.hpp"
 
 namespace qshape::bench {
@@ -232,11 +233,12 @@ inline void print_potential_bench_table(std::ostream& os, const PotentialBenchRe
   }
 }
 
-// Writes the report as one JSON object: the reference figures and a "rows" array.
+// Writes the report as one JSON object: the build, the reference figures and a "rows" array.
 inline void write_potential_bench_json(std::ostream& os, const PotentialBenchReport& report) {
+  os << "{\n  \"benchmark\": \"potential\",\n  \"build\": " << build_info_json() << ",";
   char line[300];
   std::snprintf(line, sizeof line,
-                "{\n  \"gemm_size\": %ld,\n  \"gemm_gflops_before\": %.6g,\n  \"gemm_gflops_after\": %.6g,\n"
+                "\n  \"gemm_size\": %ld,\n  \"gemm_gflops_before\": %.6g,\n  \"gemm_gflops_after\": %.6g,\n"
                 "  \"memcpy_gbps\": %.6g,\n  \"rows\": [",
                 static_cast<long>(report.gemm_size), report.gemm_gflops_before, report.gemm_gflops_after,
                 report.memcpy_gbps);

@@ -150,7 +150,10 @@ Report compute_report(const std::string& path, const ReportOptions& options = {}
 // Prints the report as text (one block per cell).
 void print_report(std::ostream& out, const Report& report);
 
-// Writes dir/runs.csv, dir/summary.csv, dir/comparisons.csv and the
+// The files write_report_csv writes, in its order.
+const std::vector<std::string>& report_csv_files();
+
+// Writes dir/run_stats.csv, dir/summary.csv, dir/comparisons.csv and the
 // aggregates dir/aggregates.csv, dir/aggregate_comparisons.csv and
 // dir/profiles.csv (creating dir if missing); throws naming the path on
 // failure. Columns: docs/results_layout.md, "Report", and docs/statistics.md.

@@ -4,7 +4,8 @@
 // - Every identifier is owned by a move-only RAII handle; nothing leaks on an
 //   exception.
 // - Files are written through AtomicFileWriter (a temporary name, renamed on
-//   commit), so a crash never leaves a corrupt file at the final path.
+//   commit), so a crash never leaves a corrupt file at the final path; every
+//   file's root records the build that wrote it (write_provenance).
 // - Errors are std::runtime_error naming the file, the object and the problem;
 //   HDF5's own error-stack printing is switched off (its innermost message is
 //   appended to ours instead).
@@ -109,6 +110,11 @@ class Node {
 
   // True if the attribute `name` exists.
   bool has_attr(std::string_view name) const;
+  // Names of the attributes, sorted by name.
+  std::vector<std::string> attr_names() const;
+  // Numpy-style name of attribute `name`'s stored element type ("string", "int64", "float64", ...) and
+  // its element count (1 for a scalar).
+  std::pair<std::string, std::size_t> attr_type(std::string_view name) const;
   // Writes (or replaces) a scalar variable-length UTF-8 string attribute; h5py reads it as str.
   void set_attr_string(std::string_view name, std::string_view value) const;
   // Writes (or replaces) a scalar int64 attribute.
@@ -249,6 +255,12 @@ class AtomicFileWriter {
   int fd_ = -1;  // the temporary, open for writing
   bool committed_ = false;
 };
+
+// Records which build of qshape wrote the file on `node` (a file's root):
+// string attributes qshape_version, qshape_git_commit, qshape_compiler,
+// qshape_compile_flags, qshape_kernel_target, qshape_isa_features
+// (core/build_info.hpp). AtomicFileWriter writes them on every file's root.
+void write_provenance(const Node& node);
 
 // Marks `node` as holding data of `format` ("qshape-replay", ...) at `version`:
 // attributes qshape_format (string) and qshape_format_version (int64).

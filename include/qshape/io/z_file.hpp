@@ -1,7 +1,7 @@
 // The Z file: the set Z and the source trajectories it was sampled from
-// (qshape/transfer/z_sampling.hpp), the trajectories in the Minari dataset
-// layout so offline-RL tools can read them, the Z arrays under /z (layout:
-// docs/hdf5_layout.md, "Z file").
+// (qshape/transfer/z_sampling.hpp), the trajectories in Minari's episode
+// layout (qshape/io/minari_dataset.hpp writes a real Minari dataset from
+// them), the Z arrays under /z (layout: docs/hdf5_layout.md, "Z file").
 #pragma once
 
 #include <cstdint>
