@@ -1,8 +1,9 @@
 // Tests that no command loses work or destroys an input: write failures (a
 // file-size limit, a full filesystem), outputs that are inputs or exist,
 // locks, resuming after a stopped cleanup or a damaged checkpoint, stale
-// temporaries, non-finite inputs, bounds, MPI only under a launcher, and a
-// corpus of broken inputs (tools/make_corpus.py) fed to every reading command.
+// temporaries, non-finite inputs, bounds and memory, MPI only under a
+// launcher, a corpus of broken inputs (tools/make_corpus.py) fed to every
+// reading command, and the inputs the fuzzers found (tests/fuzz/).
 #include <gtest/gtest.h>
 #include <sys/mount.h>
 #include <sys/resource.h>
@@ -18,10 +19,13 @@
 #include <string>
 #include <vector>
 
+#include "qshape/core/toml_text.hpp"
 #include "qshape/experiment/experiment.hpp"
 #include "qshape/experiment/experiment_checkpoint.hpp"
+#include "qshape/experiment/resources.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/io/output_guard.hpp"
+#include "qshape/io/replay_file.hpp"
 #include "test_support.hpp"
 
 namespace qshape {
@@ -472,6 +476,33 @@ TEST_F(Robustness, NonFiniteSettingsAndAbsurdCountsAreRefused) {
     expect_clean_failure(o, setting);
     EXPECT_NE(o.err.find("must be a finite number"), std::string::npos) << o.err;
   }
+  // 1e999 overflows to an infinity; a settings file and a grid name the file and line.
+  const Outcome huge = qshape(kTrain + " --set tau=1e999 --out run.h5");
+  expect_clean_failure(huge, "tau=1e999");
+  EXPECT_NE(huge.err.find("setting tau = \"1e999\" must be a finite number"), std::string::npos) << huge.err;
+  std::ofstream(file("settings.toml")) << "batch_size = 32\naction_noise_std = nan\n";
+  const Outcome config = qshape("train --task pendulum --algo td3 --config settings.toml --out run.h5");
+  expect_clean_failure(config, "action_noise_std = nan");
+  EXPECT_NE(config.err.find("settings.toml:2"), std::string::npos) << config.err;
+  EXPECT_NE(config.err.find("must be a finite number"), std::string::npos) << config.err;
+  std::string overridden = kGrid;
+  write_grid("inf.toml", overridden + "gamma = inf\n");
+  const Outcome grid_inf = qshape("experiment inf.toml --out results.h5");
+  expect_clean_failure(grid_inf, "gamma = inf in a grid");
+  const auto inf_line = std::count(overridden.begin(), overridden.end(), '\n') + 1;
+  EXPECT_NE(grid_inf.err.find("inf.toml:" + std::to_string(inf_line)), std::string::npos) << grid_inf.err;
+  EXPECT_NE(grid_inf.err.find("must be a finite number"), std::string::npos) << grid_inf.err;
+  for (const char* threshold : {"--threshold acrobot=inf", "--threshold acrobot=nan", "--threshold-dqn inf"}) {
+    const Outcome o = qshape(std::string("report results.h5 ") + threshold);
+    expect_clean_failure(o, threshold);
+    EXPECT_NE(o.err.find("finite number"), std::string::npos) << o.err;
+  }
+  // A name with a control character cannot break the error line.
+  const Outcome name = qshape("train --task 'bad\nname' --out run.h5");
+  expect_clean_failure(name, "a task name with a newline");
+  EXPECT_NE(name.err.find("'bad\\nname'"), std::string::npos) << name.err;
+  fs::remove(file("settings.toml"));
+  fs::remove(file("inf.toml"));
   std::string text = kGrid;
   write_grid("huge_z.toml", text.replace(text.find("[z]\nepisodes = 2"), 16, "[z]\nepisodes = 100000"));
   const Outcome z = qshape("experiment huge_z.toml --out results.h5");
@@ -498,8 +529,9 @@ TEST_F(Robustness, AGridsMemoryIsCheckedForItsConcurrentRuns) {
   }
   ASSERT_GT(largest, 0u);
   ASSERT_GT(all, largest);
-  EXPECT_NO_THROW(check_grid_memory(grid, 1, largest));
-  expect_error<std::runtime_error>([&] { check_grid_memory(grid, 3, all - 1); }, {"--jobs 3", "lower --jobs"});
+  EXPECT_NO_THROW(check_grid_memory(grid, 1, MemoryRoom{largest, "MemAvailable"}));
+  expect_error<std::runtime_error>([&] { check_grid_memory(grid, 3, MemoryRoom{all - 1, "MemAvailable"}); },
+                                   {"--jobs 3", "lower --jobs"});
   // A target replay buffer of 2e9 transitions (about 130 GB): refused before the source trains.
   std::string text = kGrid;
   write_grid("huge.toml", text + "[cell.target_overrides]\nbuffer_size = 2000000000\n");
@@ -507,6 +539,60 @@ TEST_F(Robustness, AGridsMemoryIsCheckedForItsConcurrentRuns) {
   expect_clean_failure(o, "a grid too large for the machine", true);
   EXPECT_NE(o.err.find("lower --jobs or buffer_size"), std::string::npos) << o.err;
   EXPECT_FALSE(fs::exists(file("results.h5.runs/run_0.h5")));
+}
+
+// Each command that allocates much estimates its peak before any work and
+// refuses, naming the limit and what to lower, when the process's limits
+// (ulimit -v, ulimit -d) leave too little; under the same limits a small run works.
+TEST_F(Robustness, ACommandTooLargeForItsLimitsIsRefusedBeforeWork) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer's shadow memory does not start under ulimit -v or -d";
+#endif
+  ASSERT_EQ(qshape(kTrain + " --seed 3 --out src.h5").code, 0);
+  ASSERT_EQ(qshape("sample-z --model src.h5 --episodes 2 --out z.h5").code, 0);
+  struct Case {
+    std::string limit, args, named, hint;
+  };
+  // ulimit counts kilobytes: 4 GB of address space, 400 MB of data.
+  const std::string as = "ulimit -v 4000000 &&", data = "ulimit -d 400000 &&", as_1gb = "ulimit -v 1000000 &&";
+  const std::vector<Case> cases = {
+      {as, kTrain + " --set buffer_size=200000000 --out o.h5", "RLIMIT_AS (ulimit -v)", "lower buffer_size"},
+      {data, kTrain + " --method shaping --source src.h5 --z z.h5 --set buffer_size=20000000 --out o.h5",
+       "RLIMIT_DATA (ulimit -d)", "lower buffer_size"},
+      {data, "eval src.h5 --episodes 1000000", "RLIMIT_DATA (ulimit -d)", "lower --episodes"},
+      {as_1gb, "sample-z --model src.h5 --episodes 10000 --out o.h5", "RLIMIT_AS (ulimit -v)", "lower --episodes"},
+      {as, "potential --model src.h5 --z z.h5 --task acrobot-restricted --grid 20000 --out o.h5",
+       "RLIMIT_AS (ulimit -v)", "lower --grid"},
+  };
+  for (const auto& c : cases) {
+    const Outcome o = qshape(c.args, c.limit);
+    expect_clean_failure(o, c.args);
+    EXPECT_NE(o.err.find("are left (" + c.named + "): " + c.hint), std::string::npos) << c.args << ": " << o.err;
+    EXPECT_FALSE(fs::exists(file("o.h5")));
+  }
+  const std::vector<std::pair<std::string, std::string>> small = {
+      {as, kTrain + " --out o.h5"}, {data, "eval src.h5 --episodes 100"},
+      {as_1gb, "sample-z --model src.h5 --episodes 2 --out o.h5"}};
+  for (const auto& [limit, args] : small) {
+    const Outcome o = qshape(args, limit);
+    EXPECT_EQ(o.code, 0) << args << ": " << o.err;
+    fs::remove(file("o.h5"));
+  }
+}
+
+// The memory left is the least of MemAvailable, the limits' room and a cap the process set.
+TEST(Memory, TheRoomIsTheTightestLimit) {
+  const auto room = memory_room();
+  ASSERT_TRUE(room);  // /proc/meminfo is readable here
+  EXPECT_GT(room->bytes, 0u);
+  cap_memory_room(room->bytes / 2);
+  const auto capped = memory_room();
+  ASSERT_TRUE(capped);
+  EXPECT_LE(capped->bytes, room->bytes / 2);
+  expect_error<std::runtime_error>([&] { check_claimed_bytes(room->bytes, "dataset /x"); },
+                                   {"dataset /x needs about", "damaged"});
+  EXPECT_NO_THROW(check_claimed_bytes(1 << 20, "dataset /y"));
+  cap_memory_room(std::numeric_limits<std::uint64_t>::max());
 }
 
 // ---- MPI only under a launcher -------------------------------------------------------------
@@ -584,6 +670,132 @@ TEST_F(Robustness, EveryBrokenInputFailsCleanly) {
   }
   EXPECT_GE(entries_seen, 40);
   std::printf("corpus: %d entries, %d of %d command runs clean\n", entries_seen, clean, tried);
+}
+
+// A replay buffer read back with a NaN or an infinity is refused, naming the column.
+TEST_F(Robustness, AReplayBufferWithNonFiniteValuesIsRefused) {
+  ReplayBuffer buffer({.capacity = 4, .obs_dim = 2});
+  const std::vector<float> obs{0.5f, 1.0f}, next{0.25f, 2.0f};
+  buffer.add({.obs = obs, .next_obs = next, .discrete_action = 1, .reward = -1.0f});
+  const std::vector<std::pair<std::string, float>> edits = {{"rewards", std::numeric_limits<float>::quiet_NaN()},
+                                                            {"next_obs", std::numeric_limits<float>::infinity()}};
+  for (const auto& [column, value] : edits) {
+    const fs::path path = file(column + ".h5");
+    {
+      h5::AtomicFileWriter writer(path);
+      write_replay_buffer(writer.root().create_group("replay"), buffer);
+      writer.commit();
+    }
+    {
+      // The column's first value replaced in place.
+      const h5::FileHandle f(H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT));
+      ASSERT_TRUE(f);
+      const h5::ObjectHandle dataset(H5Dopen2(f.get(), ("replay/" + column).c_str(), H5P_DEFAULT));
+      ASSERT_TRUE(dataset);
+      std::vector<float> values(column == "rewards" ? 1 : 2);
+      ASSERT_GE(H5Dread(dataset.get(), H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()), 0);
+      values[0] = value;
+      ASSERT_GE(H5Dwrite(dataset.get(), H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()), 0);
+    }
+    const h5::File f = h5::File::open(path);
+    expect_error<std::runtime_error>([&] { read_replay_buffer(f.root().open_group("replay")); },
+                                     {column + " holds non-finite values"});
+  }
+}
+
+// ---- TOML that toml++ cannot parse safely, and the fuzzers' findings -------------------------
+
+// Text on which toml++ 3.3 reaches undefined behaviour is found before it
+// parses, with its line; valid TOML (every file of data/ among it) passes.
+TEST(TomlText, HazardsAreFoundAndValidTextPasses) {
+  struct Case {
+    std::string text;
+    std::uint32_t line;
+    std::string message;
+  };
+  const std::vector<Case> hazards = {
+      {"a = 1\nmethods = \xCF\xBE\n", 2, "a non-ASCII character outside a string or comment"},
+      {"k\xC3\xA9 = 1\n", 1, "a non-ASCII character outside"},
+      {"# header\n[:r+id]\n", 2, "a table header must start with a key"},
+      {"[[ \n", 1, "a table header must start with a key"},
+      {"s = \"\"\"a \\\n  \xC3\xA9\"\"\"\n", 2, "after a backslash in a multi-line string"},
+      {"s = \"\"\"\\\xC3\xA9\"\"\"", 1, "after a backslash in a multi-line string"},
+  };
+  for (const auto& c : hazards) {
+    const auto hazard = find_toml_hazard(c.text);
+    ASSERT_TRUE(hazard) << c.text;
+    EXPECT_EQ(hazard->line, c.line) << c.text;
+    EXPECT_NE(hazard->message.find(c.message), std::string::npos) << hazard->message;
+  }
+  const std::vector<std::string> valid = {
+      "# caf\xC3\xA9\nname = \"caf\xC3\xA9\" # \xC3\xA9\n", "a = [\n  [1, 2],\n  [3],\n]\n[b]\n",
+      "[\"caf\xC3\xA9\"]\nx = 'caf\xC3\xA9'\n",              "s = \"\"\"\xC3\xA9 \\\n  x\"\"\"\n",
+      "s = '''\\\xC3\xA9'''\n",                               "s = \"\"\"a\"\"\"\"\"\n[t]\n",
+      "\xEF\xBB\xBF[a]\n"};
+  for (const auto& text : valid) {
+    const auto hazard = find_toml_hazard(text);
+    EXPECT_FALSE(hazard) << text << ": " << hazard->message;
+  }
+  int files = 0;
+  for (const auto& entry : fs::recursive_directory_iterator(QSHAPE_DATA_DIR))
+    if (entry.path().extension() == ".toml") {
+      ++files;
+      EXPECT_FALSE(find_toml_hazard(slurp(entry.path()))) << entry.path();
+    }
+  EXPECT_GE(files, 10);
+}
+
+// Every input the fuzzers found (tests/fuzz/findings/<kind>/) is refused
+// cleanly by each command that reads its kind (a replay buffer, which no
+// command reads alone, by its reader); the TOML ones before toml++ sees them.
+TEST_F(Robustness, EveryFuzzFindingFailsCleanly) {
+  make_valid_files();
+  const std::map<std::string, std::vector<std::string>> readers = {
+      {"grid", {"experiment @ --out o.h5 --quiet"}},
+      {"task", {kTrain + " --tasks @ --out o.h5", "potential --model src.h5 --z z.h5 --task acrobot --tasks @ --out o.h5"}},
+      {"settings", {kTrain + " --config @ --out o.h5"}},
+      {"run_file", {"eval @ --episodes 2", "sample-z --model @ --episodes 2 --out o.h5",
+                    kTrain + " --method direct --source @ --out o.h5"}},
+      {"z_file", {"potential --model src.h5 --z @ --task acrobot-restricted --grid 5 --out o.h5"}},
+      {"results_file", {"report @"}},
+  };
+  const fs::path findings = fs::path(QSHAPE_TOOLS_DIR).parent_path() / "tests/fuzz/findings";
+  int inputs = 0, tried = 0, clean = 0;
+  for (const auto& kind_dir : fs::directory_iterator(findings)) {
+    if (!kind_dir.is_directory()) continue;
+    const std::string kind = kind_dir.path().filename().string();
+    for (const auto& entry : fs::directory_iterator(kind_dir.path())) {
+      ++inputs;
+      const fs::path input = file("finding");
+      fs::copy_file(entry.path(), input, fs::copy_options::overwrite_existing);
+      if (kind == "grid" || kind == "task" || kind == "settings") {
+        EXPECT_TRUE(find_toml_hazard(slurp(input))) << entry.path() << " would reach toml++";
+      }
+      if (kind == "replay_file") {
+        ++tried;
+        try {
+          read_replay_buffer(h5::File::open(input).root().open_group("replay"));
+          ADD_FAILURE() << entry.path() << " was read";
+        } catch (const std::exception&) {
+          ++clean;
+        }
+        continue;
+      }
+      ASSERT_TRUE(readers.count(kind)) << "no reader for findings of kind " << kind;
+      for (std::string command : readers.at(kind)) {
+        command.replace(command.find('@'), 1, "finding");
+        const Outcome o = qshape(command);
+        ++tried;
+        const bool ok = clean_failure(o) && !fs::exists(file("o.h5"));
+        clean += ok;
+        EXPECT_TRUE(ok) << entry.path() << ": " << command << ": " << (o.exited ? "exit " : "signal ") << o.code
+                        << "\n" << o.err;
+        fs::remove(file("o.h5"));
+      }
+    }
+  }
+  EXPECT_GE(inputs, 2);
+  std::printf("fuzz findings: %d inputs, %d of %d reads clean\n", inputs, clean, tried);
 }
 
 }  // namespace

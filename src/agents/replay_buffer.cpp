@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cstdio>
-#include <fstream>
 #include <new>
 #include <stdexcept>
 #include <string>
@@ -54,15 +53,6 @@ void expect_values(const char* name, std::size_t got, std::size_t expected, Why 
 
 std::string_view action_kind_name(ActionKind kind) {
   return kind == ActionKind::discrete ? "discrete" : "continuous";
-}
-
-std::optional<std::uint64_t> memory_available_bytes() {
-  std::ifstream meminfo("/proc/meminfo");
-  std::string line;
-  unsigned long long kilobytes = 0;
-  while (std::getline(meminfo, line))
-    if (std::sscanf(line.c_str(), "MemAvailable: %llu kB", &kilobytes) == 1) return std::uint64_t{kilobytes} * 1024;
-  return std::nullopt;
 }
 
 std::uint64_t ReplayBuffer::bytes_needed(const ReplaySpec& spec) {

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cctype>
 #include <charconv>
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 
@@ -226,6 +227,23 @@ std::string fit_terminal(const std::string& line) {
   return line.substr(0, static_cast<std::size_t>(size.ws_col) - 1);
 }
 
+std::string one_line(const std::string& message) {
+  std::string out;
+  for (const char c : message) {
+    const auto byte = static_cast<unsigned char>(c);
+    if (c == '\n') out += "\\n";
+    else if (c == '\t') out += "\\t";
+    else if (byte < 0x20 || byte == 0x7f) {
+      char escaped[8];
+      std::snprintf(escaped, sizeof escaped, "\\x%02x", byte);
+      out += escaped;
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
 int report_parse_error(CLI::App& app, const CLI::ParseError& error, int argc, const char* const* argv) {
   if (error.get_exit_code() == static_cast<int>(CLI::ExitCodes::Success)) return app.exit(error);  // --help
   // An unknown command: the first word that is neither an option nor a
@@ -267,7 +285,7 @@ int report_parse_error(CLI::App& app, const CLI::ParseError& error, int argc, co
         context->get_require_subcommand_min() > 0)
       message = "a command is required (commands: " + joined(subcommand_names(context)) + ")";
   }
-  std::cerr << "qshape: error: " << message << "\nTry '" << command_path(context) << " --help'.\n";
+  std::cerr << "qshape: error: " << one_line(message) << "\nTry '" << command_path(context) << " --help'.\n";
   return exit_code::kUsage;
 }
 

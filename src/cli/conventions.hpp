@@ -59,6 +59,11 @@ bool stderr_is_terminal();
 // cannot be redrawn in place with \r); as it is if the width is unknown.
 std::string fit_terminal(const std::string& line);
 
+// `message` on one line: control characters (a newline, a NUL, an escape)
+// shown as \n, \t or \xNN, so that a name read from the command line or a
+// file cannot break or forge the error line.
+std::string one_line(const std::string& message);
+
 // The exit code for a parse error of `app` (help: 0, printed), after
 // printing "qshape: error: ..." naming an unknown command or option and the
 // nearest valid one; argv is the command line that failed.

@@ -36,10 +36,10 @@ int main(int argc, char** argv) {
   } catch (const ExitCode& e) {
     return e.code;
   } catch (const UsageError& e) {
-    std::cerr << "qshape: error: " << e.what() << "\n";
+    std::cerr << "qshape: error: " << one_line(e.what()) << "\n";
     return exit_code::kUsage;
   } catch (const std::exception& e) {
-    std::cerr << "qshape: error: " << e.what() << "\n";
+    std::cerr << "qshape: error: " << one_line(e.what()) << "\n";
     return exit_code::kError;
   }
   return exit_code::kDone;

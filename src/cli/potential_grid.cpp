@@ -20,6 +20,7 @@
 #include "qshape/agents/actor_critic.hpp"
 #include "qshape/io/hdf5_io.hpp"
 #include "qshape/envs/pendulum.hpp"
+#include "qshape/experiment/resources.hpp"
 #include "qshape/nn/potential_model.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/envs/task.hpp"
@@ -79,6 +80,15 @@ void run_potential(const PotentialOptions& o) {
   check_output("--out", o.out, inputs, o.force);
   const Task target = find_task(o.task, read_task_files(o.task_files));
   SourceModel source = load_source_model(o.model);
+  {
+    // The states and both potentials, their copy in the file being written, and Z as read.
+    const double n = static_cast<double>(o.grid), m = source.takes_action() ? static_cast<double>(o.actions) : 1;
+    const double bytes = 2 * 4 * n * n * (static_cast<double>(target.obs_dim()) + 2 * m) +
+                         2 * static_cast<double>(input_file_bytes(o.z));
+    check_memory(static_cast<std::uint64_t>(bytes), "qshape potential: a grid of " + std::to_string(o.grid) + " x " +
+                 std::to_string(o.grid) + (source.takes_action() ? " states x " + std::to_string(o.actions) + " torques" : " states"),
+                 "lower --grid or --actions");
+  }
   const ZSet z = load_z_file(o.z);
   ShapingPotential potential(source, z, target);  // refuses a Z of another model, or a task that does not fit
   PotentialModel explicit_model(z.embeddings, z.values);

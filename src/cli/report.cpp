@@ -3,6 +3,7 @@
 #include <sys/wait.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
@@ -215,7 +216,10 @@ void run(const ReportCommandOptions& o) {
   ReportOptions options;
   options.resamples = o.resamples;
   options.seed = o.seed;
-  for (const auto& [key, value] : o.shortcuts) options.thresholds[key] = value;
+  for (const auto& [key, value] : o.shortcuts) {
+    if (!std::isfinite(value)) throw UsageError("--threshold-" + key + ": must be a finite number");
+    options.thresholds[key] = value;
+  }
   for (const std::string& entry : o.thresholds) {
     const auto eq = entry.find('=');
     if (eq == std::string::npos || eq == 0)
@@ -228,6 +232,8 @@ void run(const ReportCommandOptions& o) {
     } catch (const std::exception&) {
       throw UsageError("--threshold '" + entry + "': '" + entry.substr(eq + 1) + "' is not a number");
     }
+    if (!std::isfinite(options.thresholds[entry.substr(0, eq)]))
+      throw UsageError("--threshold '" + entry + "': must be a finite number");
   }
   if (!o.thresholds.empty()) {
     const auto keys = threshold_keys(o.results);

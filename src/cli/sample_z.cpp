@@ -11,6 +11,7 @@
 
 #include "commands.hpp"
 #include "conventions.hpp"
+#include "qshape/experiment/resources.hpp"
 #include "qshape/transfer/source_model.hpp"
 #include "qshape/io/run_file.hpp"
 #include "qshape/io/z_file.hpp"
@@ -31,6 +32,12 @@ struct SampleZOptions {
 void run_sample_z(const SampleZOptions& o) {
   check_output("--out", o.out, {o.model}, o.force);
   const SourceModel source = load_source_model(o.model);
+  // Z and its trajectories, their copy in the file being written, and the rollout batch.
+  const std::vector<Eigen::Index>& sizes = source.embedding_net.sizes();
+  const std::size_t obs_dim = source.task.obs_dim();
+  check_memory(2 * estimate_z_bytes(o.episodes, source.embedding_net.embedding_size(), obs_dim) +
+                   estimate_batch_bytes(o.episodes, {sizes.begin(), sizes.end()}, obs_dim),
+               "qshape sample-z: " + std::to_string(o.episodes) + " episodes", "lower --episodes");
   ZRollout rollout;
   const ZSet z = sample_z(source, o.episodes, o.seed, o.policy, &rollout);
   write_z_file(o.out, z, rollout);

@@ -15,6 +15,7 @@
 #include "qshape/agents/dqn.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/experiment/progress.hpp"
+#include "qshape/experiment/resources.hpp"
 #include "qshape/io/run_file.hpp"
 #include "qshape/core/settings.hpp"
 #include "qshape/envs/task.hpp"
@@ -194,8 +195,19 @@ ProgressFn progress_of(const TrainOptions& o, std::optional<TrainProgress>& bar)
   return [&bar](const Progress& p) { (*bar)(p); };
 }
 
+// Refuses a run whose replay buffer, networks and Z would not fit in the
+// memory left, before the source and Z are read and anything is allocated.
+void check_train_memory(const AlgoConfig& config, const TrainOptions& o, const Task& task) {
+  std::uint64_t inputs = 0;  // the source and Z as read, and the potential's copy of Z
+  if (!o.source.empty()) inputs += input_file_bytes(o.source);
+  if (!o.z.empty()) inputs += 2 * input_file_bytes(o.z);
+  check_memory(estimate_training_bytes(config, task, parse_method(o.method).uses_shaping(), inputs),
+               "qshape train: this run (replay buffer, networks, Z)", "lower buffer_size, e.g. --set buffer_size=100000");
+}
+
 void train_dqn_run(const TrainOptions& o, const Task& task) {
   const DqnConfig config = configure(dqn_preset(o.preset), o);
+  check_train_memory(config, o, task);
   Transfer transfer = prepare_transfer(o, task, target_learner(config));
   JsonOutput json(o.json);
   print_start(o, task, config.total_timesteps);
@@ -214,6 +226,7 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   const ActorCriticConfig config = configure(actor_critic_preset(o.algo, o.preset), o);
   if (config.algo != o.algo)
     throw std::invalid_argument("setting algo = \"" + config.algo + "\" contradicts --algo " + o.algo);
+  check_train_memory(config, o, task);
   Transfer transfer = prepare_transfer(o, task, target_learner(config));
   JsonOutput json(o.json);
   print_start(o, task, config.total_timesteps);
@@ -336,6 +349,9 @@ void add_eval_command(CLI::App& app) {
     const bool actor_critic = run_file_algo(*path) == "td3" || run_file_algo(*path) == "ddpg";
     const LoadedModel model = load_run_model(*path, actor_critic ? "actor" : "q_network");
     const Task& task = model.task;  // stored in the run file, so user tasks need no task file here
+    const std::vector<Eigen::Index>& sizes = model.net.sizes();
+    check_memory(estimate_batch_bytes(*episodes, {sizes.begin(), sizes.end()}, task.obs_dim()),
+                 "qshape eval: " + std::to_string(*episodes) + " episodes as one batch", "lower --episodes");
     const auto returns = actor_critic ? evaluate_actor(model.net, task, *episodes, *seed)
                                       : evaluate_dqn(model.net, task, *episodes, *seed);
     const auto s = return_stats(returns);

@@ -3,6 +3,10 @@
 #include <toml++/toml.h>
 
 #include <algorithm>
+#include <fstream>
+#include <iterator>
+
+#include "qshape/core/toml_text.hpp"
 
 namespace qshape {
 
@@ -35,9 +39,14 @@ SettingValue convert(const toml::node& node, const std::string& where, const std
 }  // namespace
 
 std::vector<SettingEntry> read_settings_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path + ": cannot open the settings file");
+  const std::string text{std::istreambuf_iterator<char>(in), {}};
+  if (const auto hazard = find_toml_hazard(text))
+    throw std::runtime_error(path + ":" + std::to_string(hazard->line) + ": " + hazard->message);
   toml::table table;
   try {
-    table = toml::parse_file(path);
+    table = toml::parse(text, path);
   } catch (const toml::parse_error& e) {
     const auto& begin = e.source().begin;
     throw std::runtime_error(path + ":" + std::to_string(begin.line) + ": " + std::string(e.description()));
@@ -61,11 +70,13 @@ SettingEntry parse_setting_override(const std::string& text) {
   std::string key = text.substr(0, eq);
   std::string value = text.substr(eq + 1);
   while (!key.empty() && key.back() == ' ') key.pop_back();
-  toml::table table;
-  try {
-    table = toml::parse("v = " + value);
-  } catch (const toml::parse_error&) {
-    table = toml::table{{"v", value}};  // a bare word, e.g. algo=dqn
+  const std::string line = "v = " + value;
+  toml::table table{{"v", value}};  // a bare word, e.g. algo=dqn, unless the value parses as TOML
+  if (!find_toml_hazard(line)) {
+    try {
+      table = toml::parse(line);
+    } catch (const toml::parse_error&) {
+    }
   }
   return {key, convert(*table.get("v"), "command line", key)};
 }

@@ -1,7 +1,6 @@
 #include "qshape/experiment/experiment.hpp"
 
 #include <omp.h>
-#include <sys/resource.h>
 
 #include <atomic>
 #include <chrono>
@@ -15,6 +14,7 @@
 #include "qshape/agents/actor_critic.hpp"
 #include "qshape/agents/dqn.hpp"
 #include "qshape/experiment/experiment_checkpoint.hpp"
+#include "qshape/experiment/resources.hpp"
 #include "qshape/agents/replay_buffer.hpp"
 #include "qshape/transfer/transfer.hpp"
 
@@ -106,58 +106,7 @@ void run_target(const GridConfig& grid, const RunSpec& run, const RunSpec& sourc
   }
 }
 
-std::string gigabytes(std::uint64_t bytes) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.2f GB", static_cast<double>(bytes) / 1e9);
-  return text;
-}
-
 }  // namespace
-
-std::uint64_t estimate_run_bytes(const GridConfig& grid, const RunSpec& run) {
-  const CellSpec& cell = grid.cells[run.cell];
-  const AlgoConfig& config = run.role == RunRole::Source ? cell.source_config : cell.target_config;
-  const Task task = find_task(run.task, grid.user_tasks);
-  ReplaySpec spec{.obs_dim = task.obs_dim(),
-                  .potentials = run.role == RunRole::Target && parse_method(run.method).uses_shaping()};
-  std::int64_t widest = 0;
-  if (const auto* dqn = std::get_if<DqnConfig>(&config)) {
-    spec.capacity = static_cast<std::size_t>(dqn->buffer_size);
-    for (auto w : dqn->net_arch) widest = std::max(widest, w);
-  } else {
-    const auto& ac = std::get<ActorCriticConfig>(config);
-    spec.capacity = static_cast<std::size_t>(ac.buffer_size);
-    spec.action_kind = ActionKind::continuous;
-    for (auto w : ac.net_arch_critic) widest = std::max(widest, w);
-  }
-  std::uint64_t bytes = ReplayBuffer::bytes_needed(spec);
-  // Z of a source (and the copy a shaping target holds): at most 500 steps an
-  // episode, a float embedding of the widest layer, its value and indices.
-  const auto z_pairs = static_cast<std::uint64_t>(grid.z.episodes) * 500;
-  const auto z_bytes = z_pairs * (static_cast<std::uint64_t>(widest) * 4 + task.obs_dim() * 4 + 24);
-  if (run.role == RunRole::Source || parse_method(run.method).uses_shaping()) bytes += 2 * z_bytes;
-  return bytes;
-}
-
-void check_grid_memory(const GridConfig& grid, int jobs, std::optional<std::uint64_t> available) {
-  struct rlimit limit {};
-  if (::getrlimit(RLIMIT_AS, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY)
-    available = std::min<std::uint64_t>(available.value_or(limit.rlim_cur), limit.rlim_cur);
-  if (!available) return;
-  std::vector<std::pair<std::uint64_t, std::size_t>> sizes;
-  for (std::size_t i = 0; i < grid.runs.size(); ++i) sizes.push_back({estimate_run_bytes(grid, grid.runs[i]), i});
-  std::sort(sizes.rbegin(), sizes.rend());
-  const std::size_t concurrent = std::min<std::size_t>(sizes.size(), static_cast<std::size_t>(std::max(jobs, 1)));
-  std::uint64_t peak = 0;
-  for (std::size_t k = 0; k < concurrent; ++k) peak += sizes[k].first;
-  if (peak > *available)
-    throw std::runtime_error("grid '" + grid.name + "': its " + std::to_string(concurrent) +
-                             " largest runs at once (--jobs " + std::to_string(jobs) + ") need about " +
-                             gigabytes(peak) + " (replay buffers and Z; the largest, " +
-                             grid.runs[sizes[0].second].id + ", " + gigabytes(sizes[0].first) + "), but " +
-                             gigabytes(*available) +
-                             " are available (MemAvailable, ulimit -v): lower --jobs or buffer_size");
-}
 
 std::string status_name(RunOutcome::Status status) {
   switch (status) {
@@ -176,7 +125,7 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
   if (share.count < 1 || share.index < 0 || share.index >= share.count)
     throw std::invalid_argument("run share " + std::to_string(share.index) + " of " + std::to_string(share.count) +
                                 " is not one of [0, count)");
-  check_grid_memory(grid, jobs, memory_available_bytes());  // before any run, not after the sources
+  check_grid_memory(grid, jobs);  // before any run, not after the sources
   const auto start = Clock::now();
   std::vector<RunOutcome> outcomes(grid.runs.size());
   std::mutex report_lock;             // guards done, failed, finished and the progress callback

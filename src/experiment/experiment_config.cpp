@@ -13,6 +13,7 @@
 #include "qshape/transfer/method.hpp"
 #include "qshape/envs/task.hpp"
 #include "qshape/core/text.hpp"
+#include "qshape/core/toml_text.hpp"
 #include "qshape/io/z_file.hpp"
 
 namespace qshape {
@@ -168,6 +169,7 @@ class Parser {
   }
 
   GridConfig parse(std::string_view text) {
+    if (const auto hazard = find_toml_hazard(text)) throw std::invalid_argument(where(hazard->line) + ": " + hazard->message);
     toml::table root;
     try {
       root = toml::parse(text, origin_);

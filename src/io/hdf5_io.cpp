@@ -3,12 +3,16 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <functional>
+#include <limits>
 #include <numeric>
 #include <stdexcept>
 #include <system_error>
+
+#include "qshape/core/memory.hpp"
 
 namespace qshape::h5 {
 
@@ -181,7 +185,9 @@ std::vector<T> read_numeric_attr(const Node& node, std::string_view name) {
     throw std::runtime_error(node.describe() + ": attribute '" + std::string(name) + "' has shape " +
                              shape_text(shape) + ", expected a scalar or 1-D array");
   // Element count from the dataspace itself: 0 for a null dataspace (h5py.Empty).
-  std::vector<T> values(static_cast<std::size_t>(H5Sget_simple_extent_npoints(space.get())));
+  const auto count = static_cast<std::size_t>(std::max<hssize_t>(H5Sget_simple_extent_npoints(space.get()), 0));
+  check_claim({count}, sizeof(T), "attribute '" + std::string(name) + "' of " + node.describe());
+  std::vector<T> values(count);
   if (!values.empty() && H5Aread(attr.get(), std::same_as<T, double> ? H5T_NATIVE_DOUBLE : H5T_NATIVE_INT64,
                                  values.data()) < 0)
     fail(node.id(), "cannot read attribute '" + std::string(name) + "'");
@@ -313,6 +319,13 @@ std::vector<std::int64_t> Node::attr_ints(std::string_view name) const {
 
 std::vector<double> Node::attr_doubles(std::string_view name) const {
   return read_numeric_attr<double>(*this, name);
+}
+
+void check_claim(const Shape& shape, std::size_t element_size, const std::string& what) {
+  double bytes = static_cast<double>(element_size);  // in double: a claimed shape may overflow 64 bits
+  for (const auto d : shape) bytes *= static_cast<double>(d);
+  constexpr auto kMax = std::numeric_limits<std::uint64_t>::max();
+  check_claimed_bytes(bytes >= static_cast<double>(kMax) ? kMax : static_cast<std::uint64_t>(bytes), what);
 }
 
 // ---- Dataset ------------------------------------------------------------------
@@ -447,6 +460,7 @@ template <Element T>
 std::vector<T> Group::read_1d(std::string_view path) const {
   const Dataset dataset = open_dataset(path);
   const Shape shape = checked_rank(dataset, 1);
+  check_claim(shape, sizeof(T), "dataset " + dataset.describe());
   std::vector<T> values(shape[0]);
   dataset.read(std::span<T>(values), shape);
   return values;
@@ -456,6 +470,7 @@ template <Element T>
 Array2D<T> Group::read_2d(std::string_view path) const {
   const Dataset dataset = open_dataset(path);
   const Shape shape = checked_rank(dataset, 2);
+  check_claim(shape, sizeof(T), "dataset " + dataset.describe());
   Array2D<T> array{shape[0], shape[1], std::vector<T>(shape[0] * shape[1])};
   dataset.read(std::span<T>(array.values), shape);
   return array;

@@ -1,6 +1,9 @@
 #include "qshape/io/replay_file.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <span>
+#include <utility>
 #include <stdexcept>
 #include <string>
 
@@ -72,6 +75,7 @@ ReplayBuffer read_replay_buffer(const h5::Group& group) {
                              std::to_string(spec.capacity) + " (expected size <= capacity, position < capacity, "
                              "and position == size unless full)");
 
+  check_claimed_bytes(ReplayBuffer::bytes_needed(spec), group.describe() + " (capacity " + std::to_string(spec.capacity) + ")");
   ReplayBuffer buffer = [&] {
     try {
       return ReplayBuffer(spec);
@@ -91,6 +95,16 @@ ReplayBuffer read_replay_buffer(const h5::Group& group) {
     group.read_into("phi", prefix(buffer.phi_, n), {n});
     group.read_into("phi_next", prefix(buffer.phi_next_, n), {n});
   }
+  // A NaN or an infinity would poison every update that samples it.
+  const auto finite = [](std::span<const float> column) {
+    return std::all_of(column.begin(), column.end(), [](float x) { return std::isfinite(x); });
+  };
+  for (const auto& [name, column] : {std::pair{"obs", buffer.obs().first(n * d)}, {"next_obs", buffer.next_obs().first(n * d)},
+                                     {"actions", buffer.actions().first(spec.action_kind == ActionKind::continuous ? n * spec.action_dim : 0)},
+                                     {"rewards", buffer.rewards().first(n)},
+                                     {"phi", buffer.phi().first(spec.potentials ? n : 0)},
+                                     {"phi_next", buffer.phi_next().first(spec.potentials ? n : 0)}})
+    if (!finite(column)) throw std::runtime_error(group.describe() + ": " + name + " holds non-finite values (NaN or inf)");
   buffer.size_ = n;
   buffer.position_ = position;
   return buffer;

@@ -86,6 +86,9 @@ Mlp<float> load_mlp(const h5::Group& group) {
       throw std::runtime_error(group.describe() + ": layer " + std::to_string(k) + " would hold " +
                                std::to_string(sizes[k] * sizes[k + 1]) + " weights, more than " +
                                std::to_string(kMaxWeights));
+  std::size_t weights = 0;
+  for (std::size_t k = 0; k + 1 < sizes.size(); ++k) weights += static_cast<std::size_t>((sizes[k] + 1) * sizes[k + 1]);
+  h5::check_claim({weights}, 3 * sizeof(float), group.describe() + " (layer_sizes)");  // parameters, gradients, a copy
   Mlp<float> net(sizes);
   for (int k = 0; k < net.num_layers(); ++k) {
     const auto out = static_cast<std::size_t>(sizes[k + 1]), in = static_cast<std::size_t>(sizes[k]);

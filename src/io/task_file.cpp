@@ -1,11 +1,13 @@
 #include "qshape/io/task_file.hpp"
 
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <stdexcept>
 
 #include "io/task_toml.hpp"
 #include "qshape/core/text.hpp"
+#include "qshape/core/toml_text.hpp"
 
 namespace qshape {
 
@@ -186,17 +188,14 @@ std::vector<Task> tasks_of_document(const toml::table& root, const std::string& 
 }  // namespace
 
 std::vector<Task> read_task_file(const std::string& path) {
-  if (!std::ifstream(path)) throw std::invalid_argument("cannot open task file '" + path + "'");
-  toml::table root;
-  try {
-    root = toml::parse_file(path);
-  } catch (const toml::parse_error& e) {
-    rethrow_parse_error(e, path);
-  }
-  return tasks_of_document(root, path);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument("cannot open task file '" + path + "'");
+  return parse_task_toml({std::istreambuf_iterator<char>(in), {}}, path);
 }
 
 std::vector<Task> parse_task_toml(const std::string& text, const std::string& origin) {
+  if (const auto hazard = find_toml_hazard(text))
+    throw std::invalid_argument(origin + ":" + std::to_string(hazard->line) + ": " + hazard->message);
   toml::table root;
   try {
     root = toml::parse(text, origin);

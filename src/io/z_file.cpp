@@ -212,6 +212,7 @@ ZFile read_z_file(const std::string& path) {
       throw std::runtime_error(g.describe() + ": id " + std::to_string(e.id) + " and total_steps " +
                                std::to_string(steps) + " do not fit");
     const auto t = static_cast<std::size_t>(steps);
+    h5::check_claim({t + 1, od, 5}, sizeof(float), g.describe() + " (total_steps " + std::to_string(steps) + ")");
     e.observations.resize((t + 1) * od);
     g.read_into<float>("observations", e.observations, {t + 1, od});
     e.torques.resize(t);

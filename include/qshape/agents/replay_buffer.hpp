@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "qshape/core/aligned.hpp"
+#include "qshape/core/memory.hpp"
 #include "qshape/core/rng.hpp"
 
 namespace qshape {
@@ -86,9 +87,6 @@ struct Minibatch {
   Eigen::RowVectorXf phi_next;                                      // [1 x B]
   std::vector<std::size_t> indices;                                 // [B], ring slots sampled
 };
-
-// Bytes the kernel reports as available (MemAvailable in /proc/meminfo), if readable.
-std::optional<std::uint64_t> memory_available_bytes();
 
 class ReplayBuffer {
  public:

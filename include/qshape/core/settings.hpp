@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstdlib>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -63,7 +64,7 @@ class SettingsSchema {
                          else if (const auto* i = std::get_if<std::int64_t>(&v.value))
                            x = static_cast<double>(*i);
                          else
-                           fail(key, v, "must be a number");
+                           fail(key, v, out_of_range(v) ? "must be a finite number" : "must be a number");
                          if (!std::isfinite(x)) fail(key, v, "must be a finite number");
                          if (!(x >= min && x <= max)) fail(key, v, "must be in [" + show(min) + ", " + show(max) + "]");
                          c.*member = x;
@@ -136,6 +137,15 @@ class SettingsSchema {
     std::function<void(Config&, const SettingValue&)> set;
     std::function<std::string(const Config&)> show;
   };
+
+  // A string that is a number too large for a double (1e999: TOML gives no float for it).
+  static bool out_of_range(const SettingValue& v) {
+    const auto* text = std::get_if<std::string>(&v.value);
+    if (!text || text->empty()) return false;
+    char* end = nullptr;
+    const double x = std::strtod(text->c_str(), &end);
+    return end == text->c_str() + text->size() && !std::isfinite(x);
+  }
 
   const Field& find(const std::string& key, const std::string& where) const {
     for (const auto& f : fields_)

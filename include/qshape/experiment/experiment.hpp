@@ -46,13 +46,6 @@ struct RunOutcome {
   std::optional<ZRollout> z_rollout;
 };
 
-// Peak bytes one run of `grid` holds: its replay buffer and, for a source or
-// a shaping target, Z (an upper bound: 500 steps per episode).
-std::uint64_t estimate_run_bytes(const GridConfig& grid, const RunSpec& run);
-// Throws std::runtime_error if the `jobs` largest runs at once would need more
-// than `available` bytes (or the address-space limit, ulimit -v), naming both.
-void check_grid_memory(const GridConfig& grid, int jobs, std::optional<std::uint64_t> available);
-
 // "pending", "complete", "failed" or "skipped".
 std::string status_name(RunOutcome::Status status);
 

@@ -87,6 +87,11 @@ concept Element = std::same_as<T, float> || std::same_as<T, double> || std::same
 // Dimensions of a dataset, outermost first (row-major).
 using Shape = std::vector<std::size_t>;
 
+// Throws if an array of `shape` with elements of `element_size` bytes, a size
+// `what` (a dataset, an attribute) claims, would not fit in the memory left
+// (check_claimed_bytes, qshape/core/memory.hpp); readers call it before they allocate.
+void check_claim(const Shape& shape, std::size_t element_size, const std::string& what);
+
 // Numpy-style name of an element type ("float32", "int64", ...).
 template <Element T>
 std::string_view dtype_name();
