@@ -6,6 +6,7 @@ option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
 option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)" ON)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
+option(QSHAPE_FUZZ "Build the libFuzzer targets of tests/fuzz with clang, ASan and UBSan (tools/fuzz.sh)" OFF)
 
 # Rebuilds of unchanged files come from ccache when it is installed.
 find_program(QSHAPE_CCACHE ccache)
@@ -40,6 +41,16 @@ if(QSHAPE_SANITIZE)
   target_compile_options(qshape_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
   target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
 endif()
+if(QSHAPE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "QSHAPE_FUZZ=ON needs clang (libFuzzer): configure a fresh build directory with "
+                        "CC=clang-14 CXX=clang++-14, as tools/fuzz.sh does")
+  endif()
+  # The library is instrumented for coverage; each fuzz target links libFuzzer's main.
+  target_compile_options(qshape_flags INTERFACE -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                                                -fno-sanitize-recover=all -Wno-pass-failed)  # -O1: no `omp simd`
+  target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
+endif()
 
 # The library's layers, bottom up (docs/design.md, "Layers"): src/<layer>/
 # mirrors include/qshape/<layer>/. The reference twins
@@ -70,7 +81,14 @@ target_include_directories(qshape
   PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES}
-  PRIVATE qshape_flags tomlplusplus::tomlplusplus)
+  PRIVATE qshape_flags)
+if(QSHAPE_FUZZ)
+  # toml++'s parser compiled into the library (not Debian's shared one), so
+  # that the fuzzers instrument it and its assertions are on.
+  target_compile_definitions(qshape PRIVATE TOML_HEADER_ONLY=1)
+else()
+  target_link_libraries(qshape PRIVATE tomlplusplus::tomlplusplus)
+endif()
 target_include_directories(qshape PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_precompile_headers(qshape PRIVATE ${QSHAPE_PCH_HEADERS})
 target_compile_definitions(qshape PUBLIC QSHAPE_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
@@ -139,6 +157,10 @@ if(QSHAPE_PYTHON)
   target_compile_options(qshape PRIVATE -fno-semantic-interposition)
 endif()
 
+if(QSHAPE_FUZZ)
+  set_target_properties(qshape_cli PROPERTIES EXCLUDE_FROM_ALL ON)  # a fuzzing build makes the fuzzers only
+  add_subdirectory(tests/fuzz)
+endif()
 if(QSHAPE_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -718,6 +718,8 @@ TEST(TomlText, HazardsAreFoundAndValidTextPasses) {
       {"k\xC3\xA9 = 1\n", 1, "a non-ASCII character outside"},
       {"# header\n[:r+id]\n", 2, "a table header must start with a key"},
       {"[[ \n", 1, "a table header must start with a key"},
+      {"m = [\"a\", }]\n", 1, "a '}' where an array expects a value"},
+      {"m = [\n  # c\n  }]\n", 3, "a '}' where an array expects a value"},
       {"s = \"\"\"a \\\n  \xC3\xA9\"\"\"\n", 2, "after a backslash in a multi-line string"},
       {"s = \"\"\"\\\xC3\xA9\"\"\"", 1, "after a backslash in a multi-line string"},
   };
@@ -730,7 +732,7 @@ TEST(TomlText, HazardsAreFoundAndValidTextPasses) {
   const std::vector<std::string> valid = {
       "# caf\xC3\xA9\nname = \"caf\xC3\xA9\" # \xC3\xA9\n", "a = [\n  [1, 2],\n  [3],\n]\n[b]\n",
       "[\"caf\xC3\xA9\"]\nx = 'caf\xC3\xA9'\n",              "s = \"\"\"\xC3\xA9 \\\n  x\"\"\"\n",
-      "s = '''\\\xC3\xA9'''\n",                               "s = \"\"\"a\"\"\"\"\"\n[t]\n",
+      "s = '''\\\xC3\xA9'''\n",                               "s = \"\"\"a\"\"\"\"\"\n[t]\n", "t = { a = [1, {b = 2}], c = {} }\n",
       "\xEF\xBB\xBF[a]\n"};
   for (const auto& text : valid) {
     const auto hazard = find_toml_hazard(text);

@@ -11,6 +11,8 @@ packages=(g++ cmake make pkg-config libeigen3-dev libhdf5-dev libcli11-dev libto
           libgtest-dev libgmock-dev libbenchmark-dev libmpich-dev mpich ccache
           python3 python3-h5py python3-numpy python3-matplotlib
           python3-dev pybind11-dev python3-pybind11 python3-pytest python3-pandas)
+# A fuzzing build (-DQSHAPE_FUZZ=ON, tools/fuzz.sh) needs clang, libFuzzer's runtime and clang's OpenMP.
+[[ " $* " == *" -DQSHAPE_FUZZ=ON "* ]] && packages+=(clang-14 libclang-rt-14-dev libomp-14-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")

@@ -1,5 +1,7 @@
 #include "qshape/core/toml_text.hpp"
 
+#include <string>
+
 namespace qshape {
 
 namespace {
@@ -32,24 +34,29 @@ class Scanner {
       } else if (c == '"' || c == '\'') {
         if (auto hazard = string(c)) return hazard;
         line_start_ = false;
+        value_expected_ = false;
         continue;
-      } else if (c == '[') {
-        if (line_start_ && depth_ == 0) {
-          if (auto hazard = table_header()) return hazard;
-          continue;
-        }
-        ++depth_;
-        line_start_ = false;
-      } else if (c == '{') {
-        ++depth_;
+      } else if (c == '}' && value_expected_) {
+        return hazard("a '}' where an array expects a value");
+      } else if (c == '[' && line_start_ && open_.empty()) {
+        if (auto hazard = table_header()) return hazard;
+        continue;
+      } else if (c == '[' || c == '{') {
+        open_.push_back(c);
+        value_expected_ = c == '[';
         line_start_ = false;
       } else if (c == ']' || c == '}') {
-        if (depth_ > 0) --depth_;
+        if (!open_.empty()) open_.pop_back();
+        value_expected_ = false;
+        line_start_ = false;
+      } else if (c == ',') {
+        value_expected_ = !open_.empty() && open_.back() == '[';
         line_start_ = false;
       } else if (!is_ascii(c)) {
         return hazard("a non-ASCII character outside a string or comment");
       } else if (!is_blank(c) && c != '\r') {
         line_start_ = false;
+        value_expected_ = false;
       }
       ++i_;
     }
@@ -119,7 +126,8 @@ class Scanner {
   std::string_view text_;
   std::size_t i_ = 0;
   std::uint32_t line_ = 1;
-  int depth_ = 0;           // open brackets and braces of values
+  std::string open_;             // brackets and braces of values open here, innermost last
+  bool value_expected_ = false;  // just past an array's '[' or ','
   bool line_start_ = true;  // only blanks so far on this line
 };
 

@@ -92,11 +92,15 @@ MethodReport compute_group(const h5::Group& summary_cell, Group& g, std::vector<
   // The AUC's range: the axis points at or after from_step.
   std::vector<std::int64_t> grid;
   std::vector<double> xs;
-  for (double x : axis)
+  for (double x : axis) {
+    if (!(x >= 0 && x < 0x1p63))
+      throw std::runtime_error(file + ": a /summary/.../" + g.method + "/steps/x holds " + std::to_string(x) +
+                               ", not a step count");
     if (x >= from_step) {
       grid.push_back(static_cast<std::int64_t>(x));
       xs.push_back(x);
     }
+  }
   if (!xs.empty()) {
     m.auc_from_step = xs.front();
     m.auc_to_step = xs.back();

@@ -1,22 +1,8 @@
-// libFuzzer target: the grid parser on arbitrary text must throw
-// std::exception or return, never crash, leak or hit undefined behaviour.
-// Not part of the CMake build; with Debian's clang, after a build in build/:
-//   clang++ -std=c++20 -O1 -g -fsanitize=fuzzer,address,undefined -Iinclude -Isrc \
-//     -I/usr/include/eigen3 -I/usr/include/hdf5/serial -DQSHAPE_DATA_DIR=\"$PWD/data\" -DEIGEN_DONT_PARALLELIZE \
-//     src/experiment/experiment_config.cpp tests/fuzz/fuzz_grid.cpp build/libqshape.a \
-//     -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ltomlplusplus -fopenmp -o fuzz_grid
-//   mkdir -p corpus && ./fuzz_grid -max_total_time=120 -max_len=4096 corpus data/experiments
-#include <cstddef>
-#include <cstdint>
-#include <exception>
-#include <string>
-
+// libFuzzer target: the grid parser on arbitrary text (tools/fuzz.sh).
+#include "fuzz_input.hpp"
 #include "qshape/experiment/experiment_config.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  try {
-    qshape::parse_grid_config(std::string(reinterpret_cast<const char*>(data), size), "fuzz.toml");
-  } catch (const std::exception&) {
-  }
+  qshape::fuzz::refuse_or_read([&] { qshape::parse_grid_config(qshape::fuzz::text_of(data, size), "fuzz.toml"); });
   return 0;
 }

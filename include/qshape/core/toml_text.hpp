@@ -18,8 +18,9 @@ struct TomlHazard {
 
 // The first place of `text` toml++ 3.3 cannot parse safely: a non-ASCII
 // character outside strings and comments (never valid TOML), a table header
-// that does not start with a key, or a non-ASCII character after a backslash
-// of a multi-line basic string (whitespace between them allowed).
+// that does not start with a key, a '}' where an array expects a value, or a
+// non-ASCII character after a backslash of a multi-line basic string
+// (whitespace between them allowed).
 std::optional<TomlHazard> find_toml_hazard(std::string_view text);
 
 }  // namespace qshape
