@@ -6,6 +6,7 @@ option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
 option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)" ON)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
+option(QSHAPE_FUZZ "Build the libFuzzer targets of tests/fuzz with clang, ASan and UBSan (tools/fuzz.sh)" OFF)
 
 # Rebuilds of unchanged files come from ccache when it is installed.
 find_program(QSHAPE_CCACHE ccache)
@@ -41,6 +42,16 @@ endif()
 add_library(qshape_flags INTERFACE)
 target_compile_options(qshape_flags INTERFACE ${QSHAPE_COMPILE_OPTIONS})
 if(QSHAPE_SANITIZE)
+  target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
+endif()
+if(QSHAPE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "QSHAPE_FUZZ=ON needs clang (libFuzzer): configure a fresh build directory with "
+                        "CC=clang-14 CXX=clang++-14, as tools/fuzz.sh does")
+  endif()
+  # The library is instrumented for coverage; each fuzz target links libFuzzer's main.
+  target_compile_options(qshape_flags INTERFACE -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                                                -fno-sanitize-recover=all -Wno-pass-failed)  # -O1: no `omp simd`
   target_link_options(qshape_flags INTERFACE -fsanitize=address,undefined)
 endif()
 
@@ -118,7 +129,7 @@ target_include_directories(qshape
 target_compile_options(qshape INTERFACE $<$<BOOL:${QSHAPE_NATIVE}>:-march=native>)
 target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
-  PRIVATE $<BUILD_INTERFACE:qshape_flags> tomlplusplus::tomlplusplus)
+  PRIVATE $<BUILD_INTERFACE:qshape_flags>)
 target_precompile_headers(qshape PRIVATE ${QSHAPE_PCH_HEADERS})
 # One training run is single-threaded and deterministic; parallelism comes
 # from running many runs at once. Without this, Eigen would split its GEMMs
@@ -129,8 +140,17 @@ add_library(qshape_io ${QSHAPE_IO_SOURCES})
 add_library(qshape::io ALIAS qshape_io)
 target_include_directories(qshape_io PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(qshape_io PUBLIC ${HDF5_C_INCLUDE_DIRS})
-target_link_libraries(qshape_io PUBLIC qshape ${HDF5_C_LIBRARIES} PRIVATE qshape_flags tomlplusplus::tomlplusplus)
+target_link_libraries(qshape_io PUBLIC qshape ${HDF5_C_LIBRARIES} PRIVATE qshape_flags)
 target_precompile_headers(qshape_io PRIVATE ${QSHAPE_PCH_HEADERS})
+# toml++: Debian's shared library, or in a fuzzing build its parser compiled
+# into ours, so that the fuzzers instrument it and its assertions are on.
+foreach(library qshape qshape_io)
+  if(QSHAPE_FUZZ)
+    target_compile_definitions(${library} PRIVATE TOML_HEADER_ONLY=1)
+  else()
+    target_link_libraries(${library} PRIVATE tomlplusplus::tomlplusplus)
+  endif()
+endforeach()
 
 file(GLOB QSHAPE_CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/cli/*.cpp)
 add_executable(qshape_cli ${QSHAPE_CLI_SOURCES})
@@ -181,6 +201,10 @@ if(QSHAPE_PYTHON)
   target_compile_options(qshape_io PRIVATE -fno-semantic-interposition)
 endif()
 
+if(QSHAPE_FUZZ)
+  set_target_properties(qshape_cli PROPERTIES EXCLUDE_FROM_ALL ON)  # a fuzzing build makes the fuzzers only
+  add_subdirectory(tests/fuzz)
+endif()
 if(QSHAPE_TESTS)
   enable_testing()
   add_subdirectory(tests)
