@@ -309,6 +309,7 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
     // Phi(terminal) kept only where episodes terminate (Acrobot; Pendulum only truncates).
     std::vector<std::string> methods{"scratch", "direct", "shaping", "direct+shaping"};
     if (cell.algo == "dqn") methods.insert(methods.end(), {"shaping:keep", "direct+shaping:keep"});
+    methods.push_back("direct:carry");
     EXPECT_EQ(cell.methods, methods);
     EXPECT_EQ(cell.z_policy, cell.algo == "dqn" ? "epsilon:0.05" : "greedy");
   }
@@ -326,7 +327,7 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
     EXPECT_EQ(paper.cells[c].target_steps, 50000);
   }
   EXPECT_EQ(std::get<ActorCriticConfig>(paper.cells[2].source_config).num_critics(), 1u);
-  EXPECT_EQ(paper.runs.size(), 5u * (1u + 6u) + 2u * 5u * (1u + 4u));
+  EXPECT_EQ(paper.runs.size(), 5u * (1u + 7u) + 2u * 5u * (1u + 5u));
 
   const GridConfig quick = load_grid_config(dir + "quick.toml");
   EXPECT_GE(quick.seeds.size(), 5u);

@@ -6,6 +6,7 @@
 # BUILD_DIR/corpus/<kind>/, crashing ones to BUILD_DIR/findings/. Exits 1 if
 # any target found one.
 #   tools/fuzz.sh [BUILD_DIR] [SECONDS] [KIND...]     (defaults: build-fuzz, 15, every kind)
+# QSHAPE_FUZZ_SEED fixes libFuzzer's random seed (default 0: a new one each run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build_dir=${1:-build-fuzz}
@@ -48,7 +49,7 @@ for kind in "${kinds[@]}"; do
   # of address space, while the resident memory stays below 2 GB.
   if ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 LSAN_OPTIONS=suppressions=tests/fuzz/lsan.supp \
      "$build_dir/tests/fuzz/fuzz_$kind" -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=16384 \
-       -timeout=10 -print_final_stats=1 -artifact_prefix="$build_dir/findings/$kind-" "$corpus" "${seeds[@]}" >"$log" 2>&1; then
+       -timeout=10 -seed="${QSHAPE_FUZZ_SEED:-0}" -print_final_stats=1 -artifact_prefix="$build_dir/findings/$kind-" "$corpus" "${seeds[@]}" >"$log" 2>&1; then
     status=clean
   elif first_frame "$log" | grep -q libhdf5; then
     status="found a fault inside HDF5 (not instrumented; tests/fuzz/hdf5/; log: $log)"
