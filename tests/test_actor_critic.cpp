@@ -789,7 +789,7 @@ TEST_F(ActorCriticCliTest, TrainAndEvalActorCriticRunFiles) {
   EXPECT_EQ(contradiction.exit_code, 1);
   EXPECT_NE(contradiction.output.find("contradicts --algo td3"), std::string::npos) << contradiction.output;
   const auto unknown = qshape("train --task pendulum --algo sac --out x.h5" + small);
-  EXPECT_NE(unknown.output.find("known algos: ddpg, dqn, td3"), std::string::npos) << unknown.output;
+  EXPECT_NE(unknown.output.find("known algos: dqn, td3, ddpg"), std::string::npos) << unknown.output;
 }
 
 }  // namespace

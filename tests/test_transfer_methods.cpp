@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "qshape/agents/actor_critic.hpp"
+#include "qshape/core/algo.hpp"
 #include "qshape/agents/dqn.hpp"
 #include "qshape/transfer/direct_transfer.hpp"
 #include "qshape/transfer/transfer.hpp"
@@ -343,6 +344,21 @@ TEST(MakeTask, ValidatesTheSpaceAgainstTheFamily) {
   expect_error<std::invalid_argument>([] { make_task("", EnvFamily::Acrobot, ActionSpace::discrete({1})); },
                                       {"non-empty"});
   EXPECT_DOUBLE_EQ(pendulum_torque_limit(), 2.0);
+}
+
+// ---- The algorithms' table ---------------------------------------------------------
+
+TEST(AlgoTraits, OneRowPerAlgorithmAndNamesRoundTrip) {
+  EXPECT_EQ(algo_names(), (std::vector<std::string>{"dqn", "td3", "ddpg"}));
+  for (const auto& name : algo_names()) EXPECT_EQ(algo_traits(algo_by_name(name)).name, name);
+  const AlgoTraits& dqn = algo_traits(Algo::Dqn);
+  EXPECT_TRUE(dqn.discrete);
+  EXPECT_EQ(dqn.networks, std::vector<std::string>{"q_network"});
+  EXPECT_EQ(dqn.embedding_network, "q_network");
+  EXPECT_EQ(algo_traits(Algo::Td3).num_critics, 2u);
+  EXPECT_EQ(algo_traits(Algo::Ddpg).networks, (std::vector<std::string>{"actor", "critic_0"}));
+  EXPECT_EQ(actor_critic_defaults("ddpg").num_critics(), 1u);
+  expect_error<std::invalid_argument>([] { algo_by_name("ppo"); }, {"unknown algo 'ppo'", "dqn, td3, ddpg"});
 }
 
 // ---- direct:carry: the source's optimiser state ------------------------------------

@@ -33,7 +33,7 @@ std::vector<Eigen::Index> layer_sizes(std::size_t in, const std::vector<std::int
 }
 
 void check_algo(const std::string& algo) {
-  if (algo != "td3" && algo != "ddpg")
+  if (algo != algo_traits(Algo::Td3).name && algo != algo_traits(Algo::Ddpg).name)
     throw std::invalid_argument("unknown actor-critic algo '" + algo + "'; known algos: td3, ddpg");
 }
 

@@ -36,15 +36,12 @@ std::size_t edit_distance(const std::string& a, const std::string& b) {
   return d[n][m];
 }
 
-std::vector<std::string> directory_names(const std::filesystem::path& dir, bool directories) {
+// The stems of the .toml files in dir, sorted.
+std::vector<std::string> toml_stems(const std::filesystem::path& dir) {
   std::vector<std::string> names;
   std::error_code error;
-  for (const auto& e : std::filesystem::directory_iterator(dir, error)) {
-    if (directories && e.is_directory())
-      names.push_back(e.path().filename().string());
-    else if (!directories && e.path().extension() == ".toml")
-      names.push_back(e.path().stem().string());
-  }
+  for (const auto& e : std::filesystem::directory_iterator(dir, error))
+    if (e.path().extension() == ".toml") names.push_back(e.path().stem().string());
   std::sort(names.begin(), names.end());
   return names;
 }
@@ -213,12 +210,8 @@ std::string joined(const std::vector<std::string>& names) {
   return s;
 }
 
-std::vector<std::string> algo_names() {
-  return directory_names(data_dir() / "presets", true);
-}
-
 std::vector<std::string> preset_names(const std::string& algo) {
-  return directory_names(data_dir() / "presets" / algo, false);
+  return toml_stems(data_path("presets") / algo);
 }
 
 std::string presets_by_algo() {

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "qshape/core/algo.hpp"
+
 namespace qshape::cli {
 
 // A mistake on the command line found after parsing but before any work (an
@@ -46,9 +48,7 @@ CLI::Validator one_of(const std::string& what, const std::vector<std::string>& n
 // "a, b, c".
 std::string joined(const std::vector<std::string>& names);
 
-// The algorithms with presets (subdirectories of data/presets) and the
-// presets of one (data/presets/<algo>/*.toml), sorted.
-std::vector<std::string> algo_names();
+// The presets of an algorithm (data/presets/<algo>/*.toml), sorted.
 std::vector<std::string> preset_names(const std::string& algo);
 // "dqn: paper, zoo; td3: paper, rltools, zoo; ...", for --help.
 std::string presets_by_algo();

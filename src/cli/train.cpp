@@ -267,7 +267,7 @@ void run_train(TrainOptions o) {
   std::vector<std::string> inputs{o.source, o.z, o.config_file};
   inputs.insert(inputs.end(), o.task_files.begin(), o.task_files.end());
   check_output("--out", o.out, inputs, o.force);
-  if (o.algo == "dqn")
+  if (algo_traits(algo_by_name(o.algo)).discrete)
     train_dqn_run(o, task);
   else
     train_actor_critic_run(o, task);  // td3 or ddpg: --algo is checked against algo_names()
@@ -358,7 +358,10 @@ void add_eval_command(CLI::App& app) {
     JsonOutput json(*json_path);
     // DQN runs act greedily with /model/q_network, actor-critic runs with
     // /model/actor (no exploration noise).
-    const bool actor_critic = run_file_algo(*path) == "td3" || run_file_algo(*path) == "ddpg";
+    const std::string algo = run_file_algo(*path);
+    const auto& known = algo_names();
+    const bool actor_critic =
+        std::find(known.begin(), known.end(), algo) != known.end() && !algo_traits(algo_by_name(algo)).discrete;
     const LoadedModel model = load_run_model(*path, actor_critic ? "actor" : "q_network");
     const Task& task = model.task;  // stored in the run file, so user tasks need no task file here
     const std::vector<Eigen::Index>& sizes = model.net.sizes();

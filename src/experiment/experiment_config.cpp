@@ -1,5 +1,7 @@
 #include "qshape/experiment/experiment_config.hpp"
 
+#include "qshape/core/algo.hpp"
+
 #include "io/task_toml.hpp"
 
 #include <toml++/toml.h>
@@ -22,8 +24,6 @@ namespace {
 
 // Upper bound on the number of seeds of a grid (a typo guard: 10^9 seeds is never meant).
 constexpr std::int64_t kMaxSeeds = 1'000'000;
-
-const std::vector<std::string> kAlgos = {"dqn", "td3", "ddpg"};
 
 
 bool contains(const std::vector<std::string>& names, const std::string& name) {
@@ -266,9 +266,10 @@ class Parser {
     const std::string context = "[[cell]]";
     check_keys(table, known, "[[cell]]");
 
-    const toml::node& algo = required(table, "algo", context, "one of " + joined(kAlgos));
+    const toml::node& algo = required(table, "algo", context, "one of " + joined(algo_names()));
     cell.algo = string_of(algo, "algo");
-    if (!contains(kAlgos, cell.algo)) fail(algo, "unknown algo '" + cell.algo + "'; known algos: " + joined(kAlgos));
+    if (!contains(algo_names(), cell.algo))
+      fail(algo, "unknown algo '" + cell.algo + "'; known algos: " + joined(algo_names()));
 
     const toml::node& source = required(table, "source_task", context, "a target needs its source task");
     cell.source_task = string_of(source, "source_task");
@@ -280,7 +281,7 @@ class Parser {
       fail(target, "target " + cell.target_task + " (" + target_task.family_name() +
                        " family) cannot take a source of family " + source_task.family_name() + " (source_task " +
                        cell.source_task + ")");
-    const bool discrete = cell.algo == "dqn";
+    const bool discrete = algo_traits(algo_by_name(cell.algo)).discrete;
     for (const Task* task : {&source_task, &target_task})
       if (task->action_space.is_discrete() != discrete)
         fail(algo, "algo " + cell.algo + " needs a " + (discrete ? "discrete" : "continuous") + " task, but " +

@@ -1,5 +1,6 @@
 #include "qshape/io/run_file.hpp"
 
+#include "qshape/core/algo.hpp"
 #include "qshape/io/replay_file.hpp"
 
 #include <limits>
@@ -324,21 +325,20 @@ LoadedModel load_run_model(const std::string& path, const std::string& network) 
 
 SourceModel load_source_model(const std::string& run_path) {
   RunInfo info = read_run_info(run_path);
-  if (info.algo != "dqn" && info.format_version < 2)
+  const Algo algo = [&] {
+    try {
+      return algo_by_name(info.algo);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(run_path + ": " + e.what());
+    }
+  }();
+  if (!algo_traits(algo).discrete && info.format_version < 2)
     throw std::runtime_error(run_path + ": a " + info.algo + " run of format version " +
                              std::to_string(info.format_version) +
                              ", whose critics read torques in N m; sources now read scaled actions in [-1, 1] "
                              "(SB3's units): retrain the source with this qshape");
   Task task = read_run_task(run_path);
-  std::vector<std::string> names;
-  if (info.algo == "dqn") {
-    names = {"q_network"};
-  } else if (info.algo == "td3" || info.algo == "ddpg") {
-    names = {"actor"};
-    for (std::size_t i = 0; i < (info.algo == "td3" ? 2u : 1u); ++i) names.push_back("critic_" + std::to_string(i));
-  } else {
-    throw std::runtime_error(run_path + ": unknown algo '" + info.algo + "' (known: dqn, td3, ddpg)");
-  }
+  const std::vector<std::string>& names = algo_traits(algo).networks;
   std::vector<Mlp<float>> nets;
   for (const auto& name : names) nets.push_back(load_run_model(run_path, name).net);
   // /optimizer is optional (written since direct:carry); if present, it holds every network's state.

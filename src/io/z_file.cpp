@@ -1,5 +1,7 @@
 #include "qshape/io/z_file.hpp"
 
+#include "qshape/core/algo.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -36,7 +38,7 @@ void check_rollout(const ZRollout& r, Eigen::Index size, const std::string& wher
 }
 
 // Reads a string attribute that must be one of `allowed`.
-std::string attr_one_of(const h5::Node& node, const std::string& name, std::initializer_list<std::string> allowed) {
+std::string attr_one_of(const h5::Node& node, const std::string& name, const std::vector<std::string>& allowed) {
   const std::string value = node.attr_string(name);
   if (std::find(allowed.begin(), allowed.end(), value) == allowed.end())
     throw std::runtime_error(node.describe() + ": attribute " + name + " = '" + value + "' is not supported");
@@ -159,7 +161,7 @@ ZSet read_z_set(const h5::Group& root) {
     throw std::runtime_error(root.describe() + ": z/embeddings holds non-finite values (NaN or inf)");
   if (!z.values.allFinite())
     throw std::runtime_error(root.describe() + ": z/values holds non-finite values (NaN or inf)");
-  if (root.attr_string("algo") != "dqn" && version < 2)
+  if (root.attr_string("algo") != algo_traits(Algo::Dqn).name && version < 2)
     throw std::runtime_error(root.describe() + ": a Z of format version 1 from an actor-critic source, whose "
                              "embeddings read torques in N m; sample Z again from a source of this qshape");
   if (root.exists("z/states")) {
@@ -192,7 +194,7 @@ ZFile read_z_file(const std::string& path) {
   ZRollout& r = out.rollout;
   const auto size = static_cast<std::size_t>(out.z.embeddings.cols());
   r.source_model = root.attr_string("source_model");
-  r.algo = attr_one_of(root, "algo", {"dqn", "td3", "ddpg"});
+  r.algo = attr_one_of(root, "algo", algo_names());
   r.policy = root.attr_string("policy");
   r.seed = static_cast<std::uint64_t>(root.attr_int("seed"));
   r.embedding_layer = root.attr_int("embedding_layer");

@@ -1,5 +1,7 @@
 #include "qshape/transfer/source_model.hpp"
 
+#include "qshape/core/algo.hpp"
+
 #include <algorithm>
 #include <bit>
 #include <cstdio>
@@ -56,14 +58,15 @@ std::string text_hash(std::string_view text) {
 SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task,
                                        const std::vector<const Mlp<float>*>& nets,
                                        std::vector<AdamState<float>> optimizers) {
-  const bool dqn = info.algo == "dqn";
+  const AlgoTraits& traits = algo_traits(algo_by_name(info.algo));
+  const bool dqn = traits.discrete;
   if (nets.size() < (dqn ? 1u : 2u) || (dqn && nets.size() != 1))
     throw std::invalid_argument(path + ": a " + info.algo + " source needs " +
                                 (dqn ? "its q_network" : "its actor and critics"));
   SourceModel source{.path = std::move(path),
                      .info = std::move(info),
                      .task = std::move(task),
-                     .network_name = dqn ? "q_network" : "critic_0",
+                     .network_name = traits.embedding_network,
                      .embedding_net = *nets[dqn ? 0 : 1],
                      .actor = std::nullopt,
                      .critics = {},

@@ -2,6 +2,7 @@
 
 #include <stdexcept>
 
+#include "qshape/core/algo.hpp"
 #include "qshape/transfer/direct_transfer.hpp"
 
 namespace qshape {
@@ -16,7 +17,8 @@ Transfer make_transfer(const std::string& method, const TargetLearner& learner, 
   if (!source) throw std::invalid_argument("method '" + method + "' needs a source model (--source)");
   transfer.source_model = source->path;
   transfer.source_hash = source->model_hash;
-  if ((learner.algo == "dqn") != (source->info.algo == "dqn"))
+  const bool discrete = algo_traits(algo_by_name(learner.algo)).discrete;
+  if (discrete != algo_traits(algo_by_name(source->info.algo)).discrete)
     throw std::invalid_argument("the target learns with " + learner.algo + ", the source model " + source->path +
                                 " was trained with " + source->info.algo);
   if (target.family != source->task.family)
@@ -35,7 +37,7 @@ Transfer make_transfer(const std::string& method, const TargetLearner& learner, 
       throw std::invalid_argument("method '" + method + "': the source model " + source->path +
                                   " holds no optimiser state (/optimizer; run files written before qshape stored "
                                   "it): retrain the source, or use a fresh optimiser (drop ':carry')");
-    if (learner.algo == "dqn") {
+    if (discrete) {
       check_direct_net_arch(source->embedding_net, learner.net_arch, "q_network");
       transfer.initial_q = direct_q_network(source->embedding_net, source->task, target, seed);
       if (carry)

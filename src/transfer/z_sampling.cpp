@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <system_error>
 
+#include "qshape/core/algo.hpp"
 #include "qshape/core/rng.hpp"
 #include "qshape/envs/env_batch.hpp"
 
@@ -84,7 +85,7 @@ void roll_out(EnvBatch& env, std::vector<ZEpisode>& episodes, Choose&& choose) {
 // ---- SourcePolicy ------------------------------------------------------------------
 
 SourcePolicy SourcePolicy::parse(const std::string& text, const std::string& algo) {
-  const bool discrete = algo == "dqn";
+  const bool discrete = algo_traits(algo_by_name(algo)).discrete;
   const std::string accepted = discrete ? "greedy or epsilon:<eps in [0, 1]>" : "greedy or gaussian:<std >= 0>";
   const auto fail = [&](const std::string& why) -> SourcePolicy {
     throw std::invalid_argument("policy '" + text + "' " + why + " (" + algo + " sources accept " + accepted + ")");

@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "qshape/core/algo.hpp"
 #include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/agents/replay_buffer.hpp"
@@ -61,7 +62,7 @@ struct ActorCriticConfig {
   double shaping_scale = 1;  // factor on the shaping term (transfer.hpp)
 
   // Critics of the algo: 2 for td3, 1 for ddpg.
-  std::size_t num_critics() const { return algo == "ddpg" ? 1 : 2; }
+  std::size_t num_critics() const { return algo_traits(algo_by_name(algo)).num_critics; }
 
   // Names, bounds and documentation of every setting.
   static const SettingsSchema<ActorCriticConfig>& schema();
