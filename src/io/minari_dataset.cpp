@@ -155,18 +155,7 @@ MinariDataset write_minari_dataset(const std::string& z_file, const fs::path& ro
   const h5::Group hdf5_root = writer.root();
   const auto od = static_cast<std::size_t>(r.obs_dim);
   for (const ZEpisode& e : r.episodes) {
-    const h5::Group g = hdf5_root.create_group("episode_" + std::to_string(e.id));
-    const auto t = static_cast<std::size_t>(e.steps());
-    g.set_attr_int("id", e.id);
-    g.set_attr_int("total_steps", e.steps());
-    g.write<float>("observations", e.observations, t + 1, od);
-    if (r.discrete)
-      g.write<std::int64_t>("actions", e.actions);
-    else
-      g.write<float>("actions", e.torques, t, 1);
-    g.write<double>("rewards", e.rewards);
-    h5x::write_bool(g, "terminations", e.terminations);
-    h5x::write_bool(g, "truncations", e.truncations);
+    write_episode(hdf5_root.create_group("episode_" + std::to_string(e.id)), e, od, r.discrete);
   }
   writer.commit();
 

@@ -108,19 +108,9 @@ void write_z_file(const std::string& path, const ZSet& z, const ZRollout& r) {
   const auto od = static_cast<std::size_t>(r.obs_dim);
   for (const ZEpisode& e : r.episodes) {
     const h5::Group g = root.create_group(episode_name(e.id));
-    const auto t = static_cast<std::size_t>(e.steps());
-    g.set_attr_int("id", e.id);
-    g.set_attr_int("total_steps", e.steps());
+    write_episode(g, e, od, r.discrete);
     g.set_attr_int("seed", static_cast<std::int64_t>(r.seed));
     g.set_attr_double("episode_return", e.episode_return);
-    g.write<float>("observations", e.observations, t + 1, od);
-    if (r.discrete)
-      g.write<std::int64_t>("actions", e.actions);
-    else
-      g.write<float>("actions", e.torques, t, 1);
-    g.write<double>("rewards", e.rewards);
-    h5x::write_bool(g, "terminations", e.terminations);
-    h5x::write_bool(g, "truncations", e.truncations);
   }
 
   const h5::Group zg = root.create_group("z");
@@ -253,6 +243,20 @@ ZFile read_z_file(const std::string& path) {
     throw std::runtime_error(error.what());
   }
   return out;
+}
+
+void write_episode(const h5::Group& g, const ZEpisode& e, std::size_t obs_dim, bool discrete) {
+  const auto t = static_cast<std::size_t>(e.steps());
+  g.set_attr_int("id", e.id);
+  g.set_attr_int("total_steps", e.steps());
+  g.write<float>("observations", e.observations, t + 1, obs_dim);
+  if (discrete)
+    g.write<std::int64_t>("actions", e.actions);
+  else
+    g.write<float>("actions", e.torques, t, 1);
+  g.write<double>("rewards", e.rewards);
+  h5x::write_bool(g, "terminations", e.terminations);
+  h5x::write_bool(g, "truncations", e.truncations);
 }
 
 // ---- HDF5 helpers ------------------------------------------------------------------------

@@ -40,6 +40,11 @@ ZFile read_z_file(const std::string& path);
 // HDF5 helpers beyond hdf5_io.hpp, for the Z and potential files (written
 // with untracked times and missing intermediate groups created, as
 // hdf5_io.hpp writes). Candidates for hdf5_io.hpp.
+// One episode's Minari arrays and attributes id, total_steps into g:
+// observations (T + 1, obs_dim), actions (T,) int64 indices if discrete else
+// (T, 1) torques, rewards, terminations, truncations (T,).
+void write_episode(const h5::Group& g, const ZEpisode& e, std::size_t obs_dim, bool discrete);
+
 namespace h5x {
 // Writes a 1-D bool dataset as h5py and numpy store bool (an int8 enum
 // {FALSE = 0, TRUE = 1}); values are 0/1.
