@@ -16,12 +16,14 @@ def _space(gym, description):
                           shape=tuple(description["shape"]), dtype=description["dtype"])
 
 
-def make_vec(task, num_envs, seed=0, precision="float", threads=1, tasks=None):
+def make_vec(task, num_envs, seed=0, precision="float", threads=1, tasks=None, copy=True):
     """A gymnasium.vector.VectorEnv over qshape.make_vec(task, num_envs, ...), autoreset mode SAME_STEP.
 
     reset(seed=S) starts a new batch drawn from seed S (qshape's streams, not
     Gymnasium's); reset() continues the current one. step() returns what the
-    batch's step() does. Raises ImportError if Gymnasium is not installed.
+    batch's step() does: with copy=False (Gymnasium's copy argument of its
+    vector envs) read-only views valid until the next step() or reset().
+    Raises ImportError if Gymnasium is not installed.
     """
     try:
         import gymnasium as gym
@@ -35,7 +37,8 @@ def make_vec(task, num_envs, seed=0, precision="float", threads=1, tasks=None):
         metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
         def __init__(self):
-            self._batch = _make_batch(task, num_envs, seed=seed, precision=precision, threads=threads, tasks=tasks)
+            self._batch = _make_batch(task, num_envs, seed=seed, precision=precision, threads=threads, tasks=tasks,
+                                      copy=copy)
             self.num_envs = num_envs
             self.single_observation_space = _space(gym, self._batch.single_observation_space)
             self.single_action_space = _space(gym, self._batch.single_action_space)
@@ -45,7 +48,7 @@ def make_vec(task, num_envs, seed=0, precision="float", threads=1, tasks=None):
         def reset(self, *, seed=None, options=None):
             if seed is not None:
                 self._batch = _make_batch(task, num_envs, seed=seed, precision=precision,
-                                          threads=self._batch.threads, tasks=tasks)
+                                          threads=self._batch.threads, tasks=tasks, copy=copy)
             return self._batch.reset(), {}
 
         def step(self, actions):

@@ -36,3 +36,19 @@ def test_a_vector_env_that_steps_as_the_batch():
             assert np.array_equal(a, b)
     reseeded, _ = env.reset(seed=5)
     assert np.array_equal(reseeded, qshape.make_vec("acrobot-restricted", 8, seed=5).reset())
+
+
+@pytest.mark.skipif(not HAVE_GYMNASIUM, reason="Gymnasium is not installed (it is not in Debian's archive)")
+def test_a_vector_env_of_views_steps_as_the_batch():
+    env = qshape.gymnasium.make_vec("pendulum", 8, seed=5, copy=False)
+    batch = qshape.make_vec("pendulum", 8, seed=5)
+    obs, _ = env.reset()
+    assert not obs.flags.writeable and np.array_equal(obs, batch.reset())
+    for _ in range(250):
+        actions = env.action_space.sample()
+        got, want = env.step(actions), batch.step(actions)
+        assert got[0] is obs
+        for a, b in zip(got[:4], want[:4]):
+            assert np.array_equal(a, b)
+    reseeded, _ = env.reset(seed=6)
+    assert reseeded is not obs and not reseeded.flags.writeable

@@ -1,4 +1,4 @@
-"""qshape.make_vec: stepping against the C++ batch and Gymnasium, threads, spaces, errors."""
+"""qshape.make_vec: stepping against the C++ batch and Gymnasium, threads, spaces, views, errors."""
 
 import csv
 import gc
@@ -220,8 +220,9 @@ def test_observations_stay_inside_the_observation_space(task, precision):
     assert max(speeds) > 0.1 * high[-1]  # the bounds were approached, not trivially kept
 
 
-def test_bad_discrete_actions_raise_value_error_and_leave_the_batch_unchanged():
-    env, twin = qshape.make_vec("acrobot", 4, seed=2), qshape.make_vec("acrobot", 4, seed=2)
+@pytest.mark.parametrize("copy", [True, False])
+def test_bad_discrete_actions_raise_value_error_and_leave_the_batch_unchanged(copy):
+    env, twin = qshape.make_vec("acrobot", 4, seed=2, copy=copy), qshape.make_vec("acrobot", 4, seed=2)
     env.reset(), twin.reset()
     before = env.obs_feature_major.copy()
     cases = [
@@ -251,9 +252,10 @@ def test_bad_discrete_actions_raise_value_error_and_leave_the_batch_unchanged():
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered in cast")  # numpy's, casting 1e300 to float32
+@pytest.mark.parametrize("copy", [True, False])
 @pytest.mark.parametrize("precision", ["float", "double"])
-def test_bad_continuous_actions_raise_value_error_and_leave_the_batch_unchanged(precision):
-    env = qshape.make_vec("pendulum", 4, seed=2, precision=precision)
+def test_bad_continuous_actions_raise_value_error_and_leave_the_batch_unchanged(precision, copy):
+    env = qshape.make_vec("pendulum", 4, seed=2, precision=precision, copy=copy)
     twin = qshape.make_vec("pendulum", 4, seed=2, precision=precision)
     env.reset(), twin.reset()
     before = env.obs_feature_major.copy()
@@ -371,6 +373,108 @@ def test_obs_feature_major_is_a_read_only_view_without_a_copy():
 def test_repr_and_properties():
     env = qshape.make_vec("acrobot-restricted", 3, seed=4, precision="double", threads=2)
     assert repr(env) == ("qshape.VecEnv(task='acrobot-restricted', num_envs=3, seed=4, precision='double', "
-                         "threads=2)")
+                         "threads=2, copy=True)")
+    assert env.copy and not qshape.make_vec("acrobot", 3, copy=False).copy
     assert (env.family, env.obs_dim, env.time_limit) == ("acrobot", 6, 500)
     assert "pendulum-disjoint" in qshape.task_names()
+
+
+def address(array):
+    return array.__array_interface__["data"][0]
+
+
+@pytest.mark.parametrize("precision", ["float", "double"])
+@pytest.mark.parametrize("task", ["acrobot", "pendulum"])
+def test_views_equal_the_copies_bit_for_bit(task, precision):
+    copies = qshape.make_vec(task, 7, seed=13, precision=precision)
+    views = qshape.make_vec(task, 7, seed=13, precision=precision, copy=False)
+    assert copies.copy and not views.copy
+    real = np.dtype(np.float32 if precision == "float" else np.float64)
+    obs = views.reset()
+    assert_bits_equal(obs, copies.reset(), "reset")
+    assert obs.shape == (7, views.obs_dim) and obs.strides == (real.itemsize, 7 * real.itemsize)
+    assert np.shares_memory(obs, views.obs_feature_major)
+    first = None
+    steps = views.time_limit + 40  # every env ends an episode and runs into the next
+    actions = random_actions(views, steps, np.random.default_rng(6))
+    ended = 0
+    for t in range(steps):
+        got, want = views.step(as_actions(views, actions[t])), copies.step(as_actions(copies, actions[t]))
+        for k, name in enumerate(("obs", "reward", "terminated", "truncated")):
+            assert_bits_equal(got[k], want[k], f"{name} at step {t}")
+        assert got[0].strides == obs.strides and got[0].flags.f_contiguous and got[1].strides == (real.itemsize,)
+        assert got[2].strides == got[3].strides == (1,)
+        assert set(got[4]) == set(want[4])
+        if want[4]:
+            ended += want[4]["_final_obs"].sum()
+            for key in ("final_obs", "_final_obs", "_final_info", "_episode"):
+                assert_bits_equal(got[4][key], want[4][key], f"{key} at step {t}")
+            for key in ("r", "l"):
+                assert_bits_equal(got[4]["episode"][key], want[4]["episode"][key], f"episode {key} at step {t}")
+        # Every call returns the same arrays, over the same memory.
+        first = first or got[:4]
+        assert all(a is b for a, b in zip(got[:4], first))
+        assert address(got[0]) == address(obs)
+    assert ended >= 7
+    assert views.reset() is obs
+    assert_bits_equal(obs, copies.reset(), "a later reset")
+
+
+@pytest.mark.parametrize("task", ["acrobot", "pendulum"])
+def test_a_view_is_overwritten_by_the_next_step_and_reset(task):
+    env, twin = qshape.make_vec(task, 6, seed=2, copy=False), qshape.make_vec(task, 6, seed=2)
+    obs = env.reset()
+    start = twin.reset()
+    actions = random_actions(env, 2, np.random.default_rng(3))
+    first = env.step(as_actions(env, actions[0]))[:4]
+    want_first = twin.step(as_actions(twin, actions[0]))[:4]
+    assert_bits_equal(obs, want_first[0], "the reset's view after a step")
+    assert not np.array_equal(want_first[0], start)
+    env.step(as_actions(env, actions[1]))
+    want_second = twin.step(as_actions(twin, actions[1]))[:4]
+    for got, want, name in zip(first, want_second, ("obs", "reward", "terminated", "truncated")):
+        assert_bits_equal(got, want, f"the first step's {name} after the second step")
+    assert not np.array_equal(want_second[0], want_first[0])
+    env.reset()
+    assert_bits_equal(first[0], twin.reset(), "a step's obs after reset()")
+
+
+def test_views_are_read_only():
+    env = qshape.make_vec("pendulum", 4, copy=False)
+    obs = env.reset()
+    obs, reward, terminated, truncated, _ = env.step(np.zeros(4, np.float32))
+    before = [a.copy() for a in (obs, reward, terminated, truncated)]
+    for array, value in ((obs, 1.0), (reward, 1.0), (terminated, True), (truncated, True)):
+        assert not array.flags.writeable and not array.flags.owndata
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = value
+        with pytest.raises(ValueError, match="read-only"):
+            array += array
+        with pytest.raises(ValueError):
+            array.flags.writeable = True
+    for got, want in zip((obs, reward, terminated, truncated), before):
+        assert_bits_equal(got, want, "a view after refused writes")
+
+
+@pytest.mark.parametrize("which", [0, 1, 2, 3])  # obs, reward, terminated, truncated
+@pytest.mark.parametrize("task", ["acrobot", "pendulum"])
+def test_a_view_outlives_its_vec_env(task, which):
+    env = qshape.make_vec(task, 3000, seed=4, copy=False)
+    env.reset()
+    actions = random_actions(env, env.time_limit, np.random.default_rng(5))  # the last step truncates
+    for row in actions[:-1]:
+        env.step(as_actions(env, row))
+    if task == "acrobot":  # every third env upright: terminated by the last step (the pendulum never is)
+        for i in range(0, env.num_envs, 3):
+            env.set_state(i, [np.pi, 0.0, 0.0, 0.0])
+    step = env.step(as_actions(env, actions[-1]))
+    assert step[3].any() and (step[2].any() or task == "pendulum")
+    view = step[which]  # alone: any other view, or obs_feature_major, would keep the batch alive too
+    kept = view.copy()
+    del env, step
+    gc.collect()
+    # Batches of the same size would reuse freed memory and overwrite it.
+    others = [qshape.make_vec(task, 3000, seed=s) for s in range(4)]
+    for other in others:
+        other.reset()
+    assert_bits_equal(view, kept, "a view of a dropped batch")

@@ -3,10 +3,13 @@
 //
 // A batch wraps a PendulumBatch or AcrobotBatch of the library as it is:
 // step() calls the C++ step once (OpenMP over `threads`, the GIL released)
-// and returns copies of its columns in Gymnasium's (num_envs, ...) layout.
-// The observation columns are feature-major (obs[k * n + i]), so the
-// (num_envs, obs_dim) row-major observation is a transposing copy;
-// obs_feature_major is the column itself, without a copy.
+// and returns its columns in Gymnasium's (num_envs, ...) layout. With
+// copy=True they are copies: the observation columns are feature-major
+// (obs[k * n + i]), so the (num_envs, obs_dim) row-major observation is a
+// transposing copy. With copy=False they are read-only views of the columns
+// themselves (the observation a strided one), made once and returned by
+// every call; their base holds the C++ batch, so they stay valid memory
+// after the VecEnv is gone. obs_feature_major is the column itself.
 #include <omp.h>
 #include <pybind11/stl.h>
 
@@ -124,15 +127,15 @@ struct AcrobotFamily {
 // The batch as Python sees it; VecEnvOf<Family> is the one implementation.
 class VecEnv {
  public:
-  VecEnv(Task task, std::size_t n, std::uint64_t seed, int threads)
-      : task_(std::move(task)), n_(n), seed_(seed), threads_(threads) {}
+  VecEnv(Task task, std::size_t n, std::uint64_t seed, int threads, bool copy)
+      : task_(std::move(task)), n_(n), seed_(seed), threads_(threads), copy_(copy) {}
   virtual ~VecEnv() = default;
   VecEnv(const VecEnv&) = delete;
   VecEnv& operator=(const VecEnv&) = delete;
 
   virtual py::array reset() = 0;
   virtual py::tuple step(const py::handle& actions) = 0;
-  virtual py::array obs_feature_major(const py::object& self) = 0;
+  virtual py::array obs_feature_major() const = 0;
   virtual py::array state() = 0;
   virtual void set_state(std::int64_t i, const py::handle& state) = 0;
   virtual py::dict observation_space() const = 0;
@@ -167,13 +170,15 @@ class VecEnv {
   std::size_t num_envs() const { return n_; }
   std::uint64_t seed() const { return seed_; }
   int threads() const { return threads_; }
+  bool copy() const { return copy_; }
   void set_threads(int threads) {
     if (threads < 1) throw py::value_error("threads must be >= 1, got " + std::to_string(threads));
     threads_ = threads;
   }
   std::string repr() const {
     return "qshape.VecEnv(task='" + task_.name + "', num_envs=" + std::to_string(n_) + ", seed=" +
-           std::to_string(seed_) + ", precision='" + precision() + "', threads=" + std::to_string(threads_) + ")";
+           std::to_string(seed_) + ", precision='" + precision() + "', threads=" + std::to_string(threads_) +
+           ", copy=" + (copy_ ? "True" : "False") + ")";
   }
 
  protected:
@@ -183,7 +188,16 @@ class VecEnv {
   std::size_t n_;
   std::uint64_t seed_;
   int threads_;
+  bool copy_;
 };
+
+// A read-only numpy array over `data`, without a copy; `owner` is its base.
+py::array read_only_view(const py::dtype& dtype, std::vector<py::ssize_t> shape, std::vector<py::ssize_t> strides,
+                         const void* data, const py::handle& owner) {
+  py::array view(dtype, std::move(shape), std::move(strides), data, owner);
+  view.attr("flags").attr("writeable") = false;
+  return view;
+}
 
 template <class Family>
 class VecEnvOf final : public VecEnv {
@@ -195,9 +209,24 @@ class VecEnvOf final : public VecEnv {
   static constexpr bool kDiscrete = std::is_same_v<Action, std::int32_t>;
 
  public:
-  VecEnvOf(Task task, std::size_t n, std::uint64_t seed, int threads)
-      : VecEnv(std::move(task), n, seed, threads), batch_(Family::make(task_, n, seed)) {
+  VecEnvOf(Task task, std::size_t n, std::uint64_t seed, int threads, bool copy)
+      : VecEnv(std::move(task), n, seed, threads, copy),
+        batch_(std::make_shared<Batch>(Family::make(task_, n, seed))),
+        owner_(new std::shared_ptr<Batch>(batch_),
+               [](void* owner) { delete static_cast<std::shared_ptr<Batch>*>(owner); }) {
     if constexpr (kDiscrete) indices_.resize(n);
+    if (!copy) {
+      const auto& out = batch_->out;
+      const auto n_size = static_cast<py::ssize_t>(n);
+      constexpr auto real = static_cast<py::ssize_t>(sizeof(Real));
+      views_.obs = read_only_view(py::dtype::of<Real>(), {n_size, static_cast<py::ssize_t>(kObsDim)},
+                                  {real, n_size * real}, out.obs.data(), owner_);
+      views_.reward = read_only_view(py::dtype::of<Real>(), {n_size}, {real}, out.reward.data(), owner_);
+      // The flag columns hold the bytes 0 and 1, numpy's bool representation.
+      static_assert(sizeof(bool) == sizeof(out.terminated[0]));
+      views_.terminated = read_only_view(py::dtype::of<bool>(), {n_size}, {1}, out.terminated.data(), owner_);
+      views_.truncated = read_only_view(py::dtype::of<bool>(), {n_size}, {1}, out.truncated.data(), owner_);
+    }
   }
 
   // The first reset() returns the start states the batch drew when it was
@@ -205,12 +234,12 @@ class VecEnvOf final : public VecEnv {
   // new ones, continuing every env's random stream.
   py::array reset() override {
     std::unique_lock<std::mutex> lock = lock_batch();
-    py::array_t<Real> obs({n_, kObsDim});
-    Real* const dst = obs.mutable_data();
+    py::array obs = copy_ ? py::array_t<Real>({n_, kObsDim}) : py::reinterpret_borrow<py::array>(views_.obs);
+    Real* const dst = copy_ ? static_cast<Real*>(obs.mutable_data()) : nullptr;
     {
       py::gil_scoped_release release;
-      if (reset_called_) batch_.reset();
-      copy_obs(batch_.out.obs.data(), dst);
+      if (reset_called_) batch_->reset();
+      if (copy_) copy_obs(batch_->out.obs.data(), dst);
     }
     reset_called_ = true;
     return obs;
@@ -219,8 +248,16 @@ class VecEnvOf final : public VecEnv {
   py::tuple step(const py::handle& actions) override {
     std::unique_lock<std::mutex> lock = lock_batch();
     require_reset("step()");
-    py::array kept;  // the converted actions, alive until the step is done
+    py::object kept;  // the converted actions, alive until the step is done
     const Action* a = convert_actions(actions, kept);
+    if (!copy_) {
+      bool finished = false;
+      {
+        py::gil_scoped_release release;
+        finished = step_batch(a);
+      }
+      return py::make_tuple(views_.obs, views_.reward, views_.terminated, views_.truncated, step_info(finished));
+    }
     py::array_t<Real> obs({n_, kObsDim});
     py::array_t<Real> reward(n_);
     py::array_t<bool> terminated(n_), truncated(n_);
@@ -228,34 +265,24 @@ class VecEnvOf final : public VecEnv {
     Real* const reward_out = reward.mutable_data();
     bool* const terminated_out = terminated.mutable_data();
     bool* const truncated_out = truncated.mutable_data();
-    std::size_t finished = 0;
+    bool finished = false;
     {
       py::gil_scoped_release release;
-      {
-        const OmpThreads omp_threads(threads_);
-        batch_.step(a);
-      }
-      const auto& out = batch_.out;
+      finished = step_batch(a);
+      const auto& out = batch_->out;
       copy_obs(out.obs.data(), obs_out);
       std::memcpy(reward_out, out.reward.data(), n_ * sizeof(Real));
-      for (std::size_t i = 0; i < n_; ++i) {
-        terminated_out[i] = out.terminated[i] != 0;
-        truncated_out[i] = out.truncated[i] != 0;
-        finished += terminated_out[i] || truncated_out[i];
-      }
+      std::memcpy(terminated_out, out.terminated.data(), n_);  // bytes 0 and 1, as bool
+      std::memcpy(truncated_out, out.truncated.data(), n_);
     }
-    py::dict info;
-    if (finished > 0) add_final_info(info);
-    return py::make_tuple(obs, reward, terminated, truncated, info);
+    return py::make_tuple(obs, reward, terminated, truncated, step_info(finished));
   }
 
-  py::array obs_feature_major(const py::object& self) override {
-    const std::vector<py::ssize_t> shape{static_cast<py::ssize_t>(kObsDim), static_cast<py::ssize_t>(n_)};
-    const std::vector<py::ssize_t> strides{static_cast<py::ssize_t>(n_ * sizeof(Real)),
-                                           static_cast<py::ssize_t>(sizeof(Real))};
-    py::array_t<Real> view(shape, strides, batch_.out.obs.data(), self);  // `self` stays alive with the view
-    view.attr("flags").attr("writeable") = false;
-    return view;
+  py::array obs_feature_major() const override {
+    const auto n = static_cast<py::ssize_t>(n_);
+    constexpr auto real = static_cast<py::ssize_t>(sizeof(Real));
+    return read_only_view(py::dtype::of<Real>(), {static_cast<py::ssize_t>(kObsDim), n}, {n * real, real},
+                          batch_->out.obs.data(), owner_);
   }
 
   py::array state() override {
@@ -263,7 +290,7 @@ class VecEnvOf final : public VecEnv {
     py::array_t<double> s({n_, kStateDim});
     double* const dst = s.mutable_data();
     for (std::size_t i = 0; i < n_; ++i)
-      for (std::size_t k = 0; k < kStateDim; ++k) dst[i * kStateDim + k] = Family::state(batch_, k, i);
+      for (std::size_t k = 0; k < kStateDim; ++k) dst[i * kStateDim + k] = Family::state(*batch_, k, i);
     return s;
   }
 
@@ -285,12 +312,12 @@ class VecEnvOf final : public VecEnv {
       if (!std::isfinite(values.data()[k]))
         throw py::value_error(task_.family_name() + " state values must be finite, got " +
                               py::repr(given).cast<std::string>());
-    Family::set_state(batch_, static_cast<std::size_t>(i), values.data());
+    Family::set_state(*batch_, static_cast<std::size_t>(i), values.data());
   }
 
   py::dict observation_space() const override {
     py::list low, high;
-    for (const double h : Family::obs_high(batch_)) {
+    for (const double h : Family::obs_high(*batch_)) {
       high.append(static_cast<double>(static_cast<Real>(h)));
       low.append(-static_cast<double>(static_cast<Real>(h)));
     }
@@ -305,7 +332,7 @@ class VecEnvOf final : public VecEnv {
 
   const char* precision() const override { return std::is_same_v<Real, float> ? "float" : "double"; }
   std::size_t obs_dim() const override { return kObsDim; }
-  int time_limit() const override { return Family::time_limit(batch_); }
+  int time_limit() const override { return Family::time_limit(*batch_); }
 
  protected:
   const char* precision_dtype() const override { return dtype_name<Real>(); }
@@ -326,6 +353,25 @@ class VecEnvOf final : public VecEnv {
     if (!reset_called_) throw std::runtime_error(std::string("call reset() before ") + what);
   }
 
+  // The C++ step, called without the GIL; true if an episode ended in it.
+  bool step_batch(const Action* a) {
+    {
+      const OmpThreads omp_threads(threads_);
+      batch_->step(a);
+    }
+    const std::uint8_t* terminated = batch_->out.terminated.data();
+    const std::uint8_t* truncated = batch_->out.truncated.data();
+    std::uint8_t any = 0;
+    for (std::size_t i = 0; i < n_; ++i) any |= terminated[i] | truncated[i];
+    return any != 0;
+  }
+
+  py::dict step_info(bool finished) const {
+    py::dict info;
+    if (finished) add_final_info(info);
+    return info;
+  }
+
   // (n, obs_dim) row-major from the feature-major column.
   void copy_obs(const Real* src, Real* dst) const {
     for (std::size_t i = 0; i < n_; ++i)
@@ -338,7 +384,7 @@ class VecEnvOf final : public VecEnv {
   // episode = {r: return, l: length} (0 elsewhere) with its mask, as
   // Gymnasium's RecordEpisodeStatistics has them.
   void add_final_info(py::dict& info) const {
-    const auto& out = batch_.out;
+    const auto& out = batch_->out;
     py::array_t<Real> final_obs({n_, kObsDim});
     py::array_t<bool> mask(n_);
     py::array_t<Real> episode_return(n_);
@@ -366,8 +412,9 @@ class VecEnvOf final : public VecEnv {
     info["_episode"] = copy(mask);
   }
 
-  const Action* convert_actions(const py::handle& actions, py::array& kept) {
-    py::array given = py::array::ensure(actions);
+  const Action* convert_actions(const py::handle& actions, py::object& kept) {
+    py::array given = py::isinstance<py::array>(actions) ? py::reinterpret_borrow<py::array>(actions)
+                                                          : py::array::ensure(actions);
     if (!given)
       throw py::value_error("actions of task '" + task_.name + "' must be a numpy array, got " +
                             py::repr(py::type::handle_of(actions)).cast<std::string>());
@@ -392,6 +439,11 @@ class VecEnvOf final : public VecEnv {
       if (!(given.ndim() == 1 || column) || static_cast<std::size_t>(given.shape(0)) != n_)
         throw py::value_error("actions must have shape (" + std::to_string(n_) + ",) or (" + std::to_string(n_) +
                               ", 1), one torque per env, got " + shape_text(given));
+      if (py::isinstance<py::array_t<Real, py::array::c_style>>(given)) {  // the batch's layout: used in place
+        const auto* t = static_cast<const Action*>(given.data());
+        kept = std::move(given);
+        return t;
+      }
       const bool converts = !py::isinstance<py::array_t<Real>>(given);
       auto torques = py::array_t<Real, py::array::c_style | py::array::forcecast>::ensure(given);
       const Real* t = torques.data();
@@ -404,8 +456,8 @@ class VecEnvOf final : public VecEnv {
                                   (overflows ? std::string(", not finite as ") + dtype_name<Real>() : std::string()) +
                                   ": actions must be finite torques");
           }
-      kept = std::move(torques);
-      return static_cast<const Action*>(kept.data());
+      kept = torques;
+      return t;
     }
   }
 
@@ -426,7 +478,14 @@ class VecEnvOf final : public VecEnv {
     }
   }
 
-  Batch batch_;
+  // The step's outputs as views, when copy is false.
+  struct Views {
+    py::object obs, reward, terminated, truncated;
+  };
+
+  std::shared_ptr<Batch> batch_;
+  py::capsule owner_;  // holds batch_: the base of every view
+  Views views_;
   std::mutex mutex_;
   bool reset_called_ = false;
   std::vector<std::int32_t> indices_;  // [n] discrete actions, narrowed
@@ -451,7 +510,7 @@ std::uint64_t seed_value(const py::handle& seed) {
 namespace {
 
 std::unique_ptr<VecEnv> make_vec(const std::string& task_name, std::int64_t num_envs, const py::object& seed,
-                                 const std::string& precision, int threads, const py::object& tasks) {
+                                 const std::string& precision, int threads, const py::object& tasks, bool copy) {
   if (num_envs < 1) throw py::value_error("num_envs must be >= 1, got " + std::to_string(num_envs));
   if (threads < 1) throw py::value_error("threads must be >= 1, got " + std::to_string(threads));
   if (precision != "float" && precision != "double")
@@ -465,11 +524,11 @@ std::unique_ptr<VecEnv> make_vec(const std::string& task_name, std::int64_t num_
     if (task.action_space.is_discrete())
       throw py::value_error("task '" + task.name + "' is a torque table on the pendulum, which make_vec does not "
                             "step yet (qshape train and the C++ learners do); use a continuous pendulum task");
-    if (single) return std::make_unique<VecEnvOf<PendulumFamily<float>>>(std::move(task), n, s, threads);
-    return std::make_unique<VecEnvOf<PendulumFamily<double>>>(std::move(task), n, s, threads);
+    if (single) return std::make_unique<VecEnvOf<PendulumFamily<float>>>(std::move(task), n, s, threads, copy);
+    return std::make_unique<VecEnvOf<PendulumFamily<double>>>(std::move(task), n, s, threads, copy);
   }
-  if (single) return std::make_unique<VecEnvOf<AcrobotFamily<float>>>(std::move(task), n, s, threads);
-  return std::make_unique<VecEnvOf<AcrobotFamily<double>>>(std::move(task), n, s, threads);
+  if (single) return std::make_unique<VecEnvOf<AcrobotFamily<float>>>(std::move(task), n, s, threads, copy);
+  return std::make_unique<VecEnvOf<AcrobotFamily<double>>>(std::move(task), n, s, threads, copy);
 }
 
 }  // namespace
@@ -488,15 +547,18 @@ PYBIND11_MODULE(_qshape, m) {
   py::class_<VecEnv>(m, "VecEnv",
                      "A batch of environments of one task, stepped together in C++ (same-step autoreset, as "
                      "Gymnasium 1.x AutoresetMode.SAME_STEP). Made by make_vec().")
-      .def("reset", &VecEnv::reset, "Starts every env; returns obs (num_envs, obs_dim).")
+      .def("reset", &VecEnv::reset,
+           "Starts every env; returns obs (num_envs, obs_dim): a copy, or with copy=False the batch's read-only "
+           "view, overwritten by the next step() or reset().")
       .def("step", &VecEnv::step, py::arg("actions"),
-           "Steps every env; returns (obs, reward, terminated, truncated, info).")
+           "Steps every env; returns (obs, reward, terminated, truncated, info). With copy=False obs, reward, "
+           "terminated and truncated are read-only views of the batch's columns (no copy), the same arrays at "
+           "every call, overwritten by the next step() or reset(); info is new at every call.")
       .def("state", &VecEnv::state, "The internal states (num_envs, state_dim), float64 (a copy).")
       .def("set_state", &VecEnv::set_state, py::arg("env"), py::arg("state"),
            "Sets env's internal state (Pendulum: th, thdot; Acrobot: theta1, theta2, dtheta1, dtheta2) and its "
            "observation, at episode step 0.")
-      .def_property_readonly("obs_feature_major",
-                             [](const py::object& self) { return self.cast<VecEnv&>().obs_feature_major(self); },
+      .def_property_readonly("obs_feature_major", &VecEnv::obs_feature_major,
                              "The current observations as the batch holds them, (obs_dim, num_envs): a read-only "
                              "view without a copy, overwritten by the next step() or reset().")
       .def_property_readonly("single_observation_space", &VecEnv::observation_space)
@@ -509,11 +571,16 @@ PYBIND11_MODULE(_qshape, m) {
       .def_property_readonly("seed", &VecEnv::seed)
       .def_property_readonly("time_limit", &VecEnv::time_limit)
       .def_property("threads", &VecEnv::threads, &VecEnv::set_threads)
+      .def_property_readonly("copy", &VecEnv::copy,
+                             "Whether reset() and step() return copies (True) or views of the batch (False).")
       .def("__repr__", &VecEnv::repr);
 
   m.def("make_vec", &make_vec, py::arg("task"), py::arg("num_envs"), py::arg("seed") = 0,
         py::arg("precision") = "float", py::arg("threads") = 1, py::arg("tasks") = py::none(),
-        "A batch of num_envs environments of `task` (docs/python.md).");
+        py::arg("copy") = true,
+        "A batch of num_envs environments of `task` (docs/python.md). copy=True (Gymnasium's default) makes "
+        "step() and reset() return new arrays; copy=False returns read-only views of the batch's columns, "
+        "valid until the next step() or reset().");
   m.def("task_names", &qshape::task_names, "Names of the built-in tasks.");
 
   bind_potential(m);
