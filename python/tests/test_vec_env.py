@@ -83,6 +83,8 @@ def test_steps_match_the_cxx_batch_bit_for_bit(task, precision, vec_trace, tmp_p
         assert set(info) == {"final_obs", "_final_obs", "final_info", "_final_info", "episode", "_episode"}
         for mask in ("_final_obs", "_final_info", "_episode"):
             assert_bits_equal(info[mask], done, f"{mask} at step {t}")
+        assert not np.shares_memory(info["_final_obs"], info["_final_info"])
+        assert not np.shares_memory(info["_final_obs"], info["_episode"])
         assert info["final_info"] == {}
         assert info["final_obs"].dtype == real and info["final_obs"].shape == obs.shape
         assert_bits_equal(info["final_obs"][done], w["final_obs"].T[done], f"final_obs at step {t}")

@@ -386,30 +386,38 @@ class VecEnvOf final : public VecEnv {
   void add_final_info(py::dict& info) const {
     const auto& out = batch_->out;
     py::array_t<Real> final_obs({n_, kObsDim});
-    py::array_t<bool> mask(n_);
+    py::array_t<bool> mask(n_), info_mask(n_), episode_mask(n_);
     py::array_t<Real> episode_return(n_);
     py::array_t<std::int64_t> episode_length(n_);
     Real* const fo = final_obs.mutable_data();
     bool* const m = mask.mutable_data();
     Real* const r = episode_return.mutable_data();
     std::int64_t* const l = episode_length.mutable_data();
-    const Real nan = std::numeric_limits<Real>::quiet_NaN();
-    for (std::size_t i = 0; i < n_; ++i) {
-      m[i] = out.terminated[i] || out.truncated[i];
-      for (std::size_t k = 0; k < kObsDim; ++k) fo[i * kObsDim + k] = m[i] ? out.final_obs[k * n_ + i] : nan;
-      r[i] = m[i] ? out.final_return[i] : Real(0);
-      l[i] = m[i] ? out.final_length[i] : 0;
+    const std::size_t n = n_;  // locals, so that the loops vectorise
+    const std::uint8_t* terminated = out.terminated.data();
+    const std::uint8_t* truncated = out.truncated.data();
+    const Real* final_return = out.final_return.data();
+    const std::int32_t* final_length = out.final_length.data();
+    const Real* src = out.final_obs.data();
+    for (std::size_t i = 0; i < n; ++i) {
+      m[i] = (terminated[i] | truncated[i]) != 0;
+      r[i] = m[i] ? final_return[i] : Real(0);
+      l[i] = m[i] ? final_length[i] : 0;
     }
-    const auto copy = [](const py::array_t<bool>& a) { return a.attr("copy")(); };
+    const Real nan = std::numeric_limits<Real>::quiet_NaN();
+    for (std::size_t i = 0; i < n; ++i)
+      for (std::size_t k = 0; k < kObsDim; ++k) fo[i * kObsDim + k] = m[i] ? src[k * n + i] : nan;
+    std::memcpy(info_mask.mutable_data(), m, n_);
+    std::memcpy(episode_mask.mutable_data(), m, n_);
     info["final_obs"] = final_obs;
     info["_final_obs"] = mask;
     info["final_info"] = py::dict();
-    info["_final_info"] = copy(mask);
+    info["_final_info"] = info_mask;
     py::dict episode;
     episode["r"] = episode_return;
     episode["l"] = episode_length;
     info["episode"] = episode;
-    info["_episode"] = copy(mask);
+    info["_episode"] = episode_mask;
   }
 
   const Action* convert_actions(const py::handle& actions, py::object& kept) {
