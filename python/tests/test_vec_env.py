@@ -235,6 +235,7 @@ def test_bad_discrete_actions_raise_value_error_and_leave_the_batch_unchanged(co
         (np.zeros(4, bool), "integer action indices.*bool"),
         (np.array([0, 1, 2, 3]), r"action 3 of env 3 .*Discrete\{-1, 0, 1\}.*valid indices 0\.\.2"),
         (np.array([0, -1, 0, 0]), r"action -1 of env 1"),
+        (np.array([0, 7, -1, 9]), r"action 7 of env 1 "),  # the first one outside
         (np.array([0, 0, 0, 2 ** 40]), r"action 1099511627776 of env 3"),
         (np.array([0, 0, 0, 2 ** 64 - 1], np.uint64), r"action 18446744073709551615 of env 3"),
         (np.array([0, 0, 0, 2 ** 32]), r"action 4294967296 of env 3"),  # would be 0 as int32

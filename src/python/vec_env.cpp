@@ -13,6 +13,7 @@
 #include <omp.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -469,21 +470,31 @@ class VecEnvOf final : public VecEnv {
     }
   }
 
-  // Checks every index against the action space, then narrows it.
+  // Narrows every index, then names the first one outside the action space, if any.
   template <class Index>
   void copy_indices(const py::array& given) {
     const auto values = py::array_t<Index, py::array::c_style | py::array::forcecast>::ensure(given);
     const Index* v = values.data();
     const auto count = static_cast<Index>(task_.action_space.num_actions());
+    const auto outside = [count](Index x) {
+      if constexpr (std::is_signed_v<Index>)
+        return x < 0 || x >= count;
+      else
+        return x >= count;
+    };
+    std::int32_t* const narrowed = indices_.data();
+    Index low = 0, high = 0;  // min and max, without an early exit, so that the pass vectorises
     for (std::size_t i = 0; i < n_; ++i) {
-      bool bad = v[i] >= count;
-      if constexpr (std::is_signed_v<Index>) bad = bad || v[i] < 0;
-      if (bad)
-        throw py::value_error("action " + std::to_string(v[i]) + " of env " + std::to_string(i) +
-                              " is not in the action space " + task_.action_space.describe() + " of task '" +
-                              task_.name + "' (valid indices 0.." + std::to_string(count - 1) + ")");
-      indices_[i] = static_cast<std::int32_t>(v[i]);
+      low = std::min(low, v[i]);
+      high = std::max(high, v[i]);
+      narrowed[i] = static_cast<std::int32_t>(v[i]);
     }
+    if (!outside(low) && !outside(high)) return;
+    std::size_t i = 0;
+    while (!outside(v[i])) ++i;
+    throw py::value_error("action " + std::to_string(v[i]) + " of env " + std::to_string(i) +
+                          " is not in the action space " + task_.action_space.describe() + " of task '" + task_.name +
+                          "' (valid indices 0.." + std::to_string(count - 1) + ")");
   }
 
   // The step's outputs as views, when copy is false.
