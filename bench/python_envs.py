@@ -4,9 +4,11 @@
     PYTHONPATH=build/python /usr/bin/python3 bench/python_envs.py [--cli build/qshape] [--json FILE]
 
 Python: VecEnv.step(actions) of float batches on one thread (threads=1),
-the actions drawn beforehand (a cycle of 16 arrays), the obs, reward and
-flag copies and the final_obs info included. Each repetition times as many
-steps as last at least --seconds; the median of --repetitions is reported.
+the actions drawn beforehand (a cycle of 16 arrays), the final_obs info
+included, once with copy=True (new obs, reward and flag arrays at every
+step) and once with copy=False (views of the batch's columns). Each
+repetition times as many steps as last at least --seconds; the median of
+--repetitions is reported.
 C++: `qshape bench envs --json` (the batch's step with its uniform random
 policy fill, float, 1 thread), run first in the same invocation.
 """
@@ -26,10 +28,11 @@ import qshape
 
 BATCHES = [1, 16, 4096, 65536]
 ENVS = ["acrobot", "pendulum"]
+COPIES = [True, False]
 
 
-def python_rate(task, n, seconds, repetitions):
-    env = qshape.make_vec(task, n, seed=0, precision="float", threads=1)
+def python_rate(task, n, copy, seconds, repetitions):
+    env = qshape.make_vec(task, n, seed=0, precision="float", threads=1, copy=copy)
     env.reset()
     rng = np.random.default_rng(0)
     if env.single_action_space["type"] == "Discrete":
@@ -78,14 +81,15 @@ def main():
     rows = []
     for task in ENVS:
         for n in BATCHES:
-            rows.append({"env": task, "batch": n, "python_steps_per_second": python_rate(task, n, args.seconds,
-                                                                                          args.repetitions),
-                         "cxx_steps_per_second": cxx[(task, n)]})
+            for copy in COPIES:
+                rows.append({"env": task, "batch": n, "copy": copy,
+                             "python_steps_per_second": python_rate(task, n, copy, args.seconds, args.repetitions),
+                             "cxx_steps_per_second": cxx[(task, n)]})
     print(f"{cpu_model()}; float, 1 thread; env-steps/s (median of {args.repetitions})")
-    print(f"{'env':<9} {'batch':>6} {'python':>12} {'C++':>12} {'python/C++':>11}")
+    print(f"{'env':<9} {'batch':>6} {'copy':>5} {'python':>12} {'C++':>12} {'python/C++':>11}")
     for r in rows:
         r["ratio"] = r["python_steps_per_second"] / r["cxx_steps_per_second"]
-        print(f"{r['env']:<9} {r['batch']:>6} {r['python_steps_per_second']:>12.4g} "
+        print(f"{r['env']:<9} {r['batch']:>6} {str(r['copy']):>5} {r['python_steps_per_second']:>12.4g} "
               f"{r['cxx_steps_per_second']:>12.4g} {r['ratio']:>11.3f}")
     if args.json:
         with open(args.json, "w") as f:
