@@ -1,5 +1,6 @@
 #include "qshape/io/task_file.hpp"
 
+#include <algorithm>
 #include <fstream>
 #include <iterator>
 #include <sstream>
