@@ -61,7 +61,11 @@ set(QSHAPE_INSTALL_TEST_DIR ${CMAKE_CURRENT_BINARY_DIR}/install_test)
 set(QSHAPE_INSTALL_TEST ${CMAKE_CURRENT_SOURCE_DIR}/install/test_install.sh)
 add_test(NAME Install.Prefix COMMAND ${QSHAPE_INSTALL_TEST} setup ${PROJECT_BINARY_DIR} ${QSHAPE_INSTALL_TEST_DIR})
 add_test(NAME Install.MovedPrefixTrains COMMAND ${QSHAPE_INSTALL_TEST} train ${QSHAPE_INSTALL_TEST_DIR})
-add_test(NAME Install.FindPackageConsumer
-         COMMAND ${QSHAPE_INSTALL_TEST} consumer ${QSHAPE_INSTALL_TEST_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer)
 set_tests_properties(Install.Prefix PROPERTIES FIXTURES_SETUP qshape_installed)
-set_tests_properties(Install.MovedPrefixTrains Install.FindPackageConsumer PROPERTIES FIXTURES_REQUIRED qshape_installed)
+set_tests_properties(Install.MovedPrefixTrains PROPERTIES FIXTURES_REQUIRED qshape_installed)
+# The consumer builds without sanitizers, so it cannot link a sanitizer build's library.
+if(NOT QSHAPE_SANITIZE)
+  add_test(NAME Install.FindPackageConsumer
+           COMMAND ${QSHAPE_INSTALL_TEST} consumer ${QSHAPE_INSTALL_TEST_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer)
+  set_tests_properties(Install.FindPackageConsumer PROPERTIES FIXTURES_REQUIRED qshape_installed)
+endif()
