@@ -765,7 +765,7 @@ TEST_F(ActorCriticCliTest, TrainAndEvalActorCriticRunFiles) {
     ASSERT_EQ(trained.exit_code, 0) << trained.output;
     EXPECT_NE(trained.output.find("400 steps, 2 episodes"), std::string::npos) << trained.output;
     const LoadedModel actor = load_run_model(file(out).string(), "actor");
-    EXPECT_EQ(actor.info.algo, algo);
+    EXPECT_EQ(actor.info.algo, algo_by_name(algo));
     EXPECT_EQ(actor.info.task, "pendulum-disjoint");
     EXPECT_EQ(actor.net.sizes(), (std::vector<Eigen::Index>{3, 8, 1}));
     EXPECT_NE(actor.info.config_toml.find("algo = \"" + algo + "\""), std::string::npos);

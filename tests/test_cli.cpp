@@ -384,7 +384,7 @@ TEST_F(CliTest, EvalPrintsTheStatsOfGreedyEpisodesOfTheStoredNet) {
   curves.evals.push_back({1, {-100.0}});
   RunInfo info;
   info.task = "acrobot";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   info.seed = 4;
   write_run_file(file("pump.h5").string(), info, curves, {{"q_network", &pump}}, nullptr);
 
@@ -602,7 +602,7 @@ void write_zero_net(const fs::path& path) {
   curves.evals.push_back({1, {-500.0}});
   RunInfo info;
   info.task = "acrobot";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   info.seed = 4;
   write_run_file(path.string(), info, curves, {{"q_network", &net}}, nullptr);
 }
@@ -1010,10 +1010,10 @@ target_steps = 5000
   std::size_t left = 0;
   for (std::size_t i = 0; i < grid.runs.size(); ++i) {
     const RunSpec& run = grid.runs[i];
-    const auto [a, b] = rates.at(grid.cells[run.cell].algo);
+    const auto [a, b] = rates.at(algo_name(grid.cells[run.cell].algo));
     const RunWork w = planned_work(grid, run);
     total += w.steps + w.updates;
-    if (run.role != RunRole::Source && grid.cells[run.cell].algo == "td3") {
+    if (run.role != RunRole::Source && grid.cells[run.cell].algo == Algo::Td3) {
       expected += a * w.steps + b * w.updates;
       ++left;
       continue;

@@ -32,7 +32,7 @@ SourceModel in_memory_source(const std::string& algo, const std::string& task, M
                              std::optional<Mlp<float>> actor = std::nullopt) {
   RunInfo info;
   info.task = task;
-  info.algo = algo;
+  info.algo = algo_by_name(algo);
   std::vector<const Mlp<float>*> nets;
   if (actor) nets.push_back(&*actor);
   nets.push_back(&net);
@@ -399,11 +399,11 @@ TEST(OldFormats, VersionOneRunFilesReadAndActorCriticSourcesAreRefusedByName) {
   curves.evals.push_back({0, {-100.0}});
   RunInfo info;
   info.task = "pendulum";
-  info.algo = "td3";
+  info.algo = Algo::Td3;
   write_run_file(dir + "/td3.h5", info, curves, {{"actor", &*td3.actor}, {"critic_0", &td3.embedding_net},
                                                  {"critic_1", &td3.embedding_net}}, nullptr);
   info.task = "acrobot";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   write_run_file(dir + "/dqn.h5", info, curves, {{"q_network", &dqn.embedding_net}}, nullptr);
   downgrade(dir + "/td3.h5");
   downgrade(dir + "/dqn.h5");

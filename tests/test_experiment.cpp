@@ -430,7 +430,7 @@ void ExperimentTest::check_flop_limit() {
   std::int64_t updates = 0;
   for (std::size_t i = 0; i < grid_->runs.size(); ++i) {
     const RunSpec& run = grid_->runs[i];
-    const double per_update = grid_->cells[run.cell].algo == "td3" ? 10003200.0
+    const double per_update = grid_->cells[run.cell].algo == Algo::Td3 ? 10003200.0
                               : run.role == RunRole::Source       ? 385024.0
                                                                   : 368640.0;
     expected += per_update * static_cast<double>((*outcomes_)[i].curves.updates);

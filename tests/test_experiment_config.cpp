@@ -308,18 +308,18 @@ TEST(ShippedGrids, PaperQuickAndLargeParse) {
     EXPECT_EQ(cell.preset, "paper");
     // Phi(terminal) kept only where episodes terminate (Acrobot; Pendulum only truncates).
     std::vector<std::string> methods{"scratch", "direct", "shaping", "direct+shaping"};
-    if (cell.algo == "dqn") methods.insert(methods.end(), {"shaping:keep", "direct+shaping:keep"});
+    if (cell.algo == Algo::Dqn) methods.insert(methods.end(), {"shaping:keep", "direct+shaping:keep"});
     methods.push_back("direct:carry");
     EXPECT_EQ(cell.methods, methods);
-    EXPECT_EQ(cell.z_policy, cell.algo == "dqn" ? "epsilon:0.05" : "greedy");
+    EXPECT_EQ(cell.z_policy, cell.algo == Algo::Dqn ? "epsilon:0.05" : "greedy");
   }
-  EXPECT_EQ(paper.cells[0].algo, "dqn");
+  EXPECT_EQ(paper.cells[0].algo, Algo::Dqn);
   EXPECT_EQ(paper.cells[0].target_task, "acrobot-restricted");
   EXPECT_EQ(paper.cells[0].source_steps, 200000);
   EXPECT_EQ(paper.cells[0].target_steps, 100000);
   EXPECT_EQ(std::get<DqnConfig>(paper.cells[0].target_config).learning_starts, 50000);
-  EXPECT_EQ(paper.cells[1].algo, "td3");
-  EXPECT_EQ(paper.cells[2].algo, "ddpg");
+  EXPECT_EQ(paper.cells[1].algo, Algo::Td3);
+  EXPECT_EQ(paper.cells[2].algo, Algo::Ddpg);
   for (std::size_t c : {1u, 2u}) {
     EXPECT_EQ(paper.cells[c].source_task, "pendulum");
     EXPECT_EQ(paper.cells[c].target_task, "pendulum-restricted");

@@ -24,7 +24,7 @@ using testing::expect_error;
 RunInfo identity_of(const std::string& task, const std::string& algo) {
   RunInfo info;
   info.task = task;
-  info.algo = algo;
+  info.algo = algo_by_name(algo);
   return info;
 }
 

@@ -414,7 +414,7 @@ TEST(DirectOptimizer, CarriedStateContinuesTheSourcesStepCountsInTraining) {
   ASSERT_GT(source_steps, 0);
   RunInfo info;
   info.task = "acrobot";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   const SourceModel source = SourceModel::from_networks("src", info, task_by_name("acrobot"),
                                                         {&source_run.agent->q_network()},
                                                         {source_run.agent->optimizer().state()});
@@ -441,7 +441,7 @@ TEST(DirectOptimizer, CarriedStateContinuesTheSourcesStepCountsInTraining) {
   ac.eval_episodes = 1;
   const ActorCriticRun td3 = train_actor_critic(ac, task_by_name("pendulum"), 7);
   info.task = "pendulum";
-  info.algo = "td3";
+  info.algo = Algo::Td3;
   const auto& a = *td3.agent;
   const SourceModel ac_source = SourceModel::from_networks(
       "src", info, task_by_name("pendulum"), {&a.actor(), &a.critic(0), &a.critic(1)},
@@ -476,7 +476,7 @@ TEST_F(RunTaskTest, UserTasksRoundTrip) {
   const auto dqn_path = file("dqn.h5").string();
   RunInfo info;
   info.task = "acrobot-strong";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   write_run_file(dqn_path, info, tasks[0], curves(), {{"q_network", &q}}, nullptr);
   EXPECT_EQ(read_run_task(dqn_path), tasks[0]);
   const LoadedModel model = load_run_model(dqn_path, "q_network");
@@ -488,7 +488,7 @@ TEST_F(RunTaskTest, UserTasksRoundTrip) {
   const Mlp<float> actor = random_net({3, 8, 1}, 32), critic = random_net({4, 8, 1}, 33);
   const auto td3_path = file("td3.h5").string();
   info.task = "pendulum-gaps";
-  info.algo = "td3";
+  info.algo = Algo::Td3;
   write_run_file(td3_path, info, tasks[1], curves(), {{"actor", &actor}, {"critic_0", &critic}}, nullptr);
   EXPECT_EQ(read_run_task(td3_path), tasks[1]);
   EXPECT_EQ(load_run_model(td3_path, "actor").task.action_space.describe(), "Box[-2, -0.7] U [0.3, 1.9]");
@@ -526,7 +526,7 @@ TEST_F(RunTaskTest, BuiltInTasksAreStoredToo) {
   const Mlp<float> q = random_net({6, 8, 2}, 34);
   RunInfo info;
   info.task = "acrobot-restricted";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   write_run_file(file("run.h5").string(), info, curves(), {{"q_network", &q}}, nullptr);  // the built-in overload
   EXPECT_TRUE(h5::File::open(file("run.h5")).root().is_group("task"));
   EXPECT_EQ(read_run_task(file("run.h5").string()), task_by_name("acrobot-restricted"));
@@ -536,7 +536,7 @@ TEST_F(RunTaskTest, WritingRefusesAMismatchedOrUnknownTask) {
   const Mlp<float> q = random_net({6, 8, 3}, 35);
   RunInfo info;
   info.task = "acrobot";
-  info.algo = "dqn";
+  info.algo = Algo::Dqn;
   expect_error<std::invalid_argument>(
       [&] { write_run_file(file("a.h5").string(), info, task_by_name("acrobot-expanded"), curves(), {{"q_network", &q}}, nullptr); },
       {"'acrobot'", "'acrobot-expanded'"});
@@ -551,7 +551,7 @@ TEST_F(RunTaskTest, OptimiserStatesRoundTripAndCarryNeedsThem) {
   const Mlp<float> actor = random_net({3, 8, 1}, 42), c0 = random_net({4, 8, 1}, 43), c1 = random_net({4, 8, 1}, 44);
   RunInfo info;
   info.task = "pendulum";
-  info.algo = "td3";
+  info.algo = Algo::Td3;
   info.method = "scratch";
   const std::vector<AdamState<float>> states{distinct_state(actor, 7), distinct_state(c0, 8), distinct_state(c1, 9)};
   const std::vector<std::pair<std::string, const Mlp<float>*>> nets{
@@ -572,7 +572,7 @@ TEST_F(RunTaskTest, OptimiserStatesRoundTripAndCarryNeedsThem) {
     EXPECT_EQ(w.cols, 4u);
   }
   // A TD3 source for a DDPG target carries the actor's state and critic_0's.
-  const TargetLearner ddpg{.algo = "ddpg", .net_arch = {8}, .net_arch_critic = {8}, .num_critics = 1};
+  const TargetLearner ddpg{.algo = Algo::Ddpg, .net_arch = {8}, .net_arch_critic = {8}, .num_critics = 1};
   const Task target = task_by_name("pendulum-restricted");
   const Transfer carry = make_transfer("direct:carry", ddpg, target, &source, nullptr, 1);
   ASSERT_EQ(carry.initial_optimizers.size(), 2u);

@@ -153,18 +153,18 @@ void expect_same_rollout(const ZRollout& a, const ZRollout& b) {
 // ---- SourcePolicy --------------------------------------------------------------------------
 
 TEST(SourcePolicyTest, ParsesWhatFitsTheSourceAndNamesTheProblemOtherwise) {
-  EXPECT_EQ(SourcePolicy::parse("greedy", "dqn").kind, SourcePolicy::Kind::Greedy);
-  EXPECT_EQ(SourcePolicy::parse("epsilon:0.25", "dqn").parameter, 0.25);
-  EXPECT_EQ(SourcePolicy::parse("epsilon:0.25", "dqn").text(), "epsilon:0.25");
-  EXPECT_EQ(SourcePolicy::parse("gaussian:0.1", "td3").text(), "gaussian:0.1");
-  EXPECT_EQ(SourcePolicy::parse("gaussian:0", "ddpg").kind, SourcePolicy::Kind::Gaussian);
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:1.5", "dqn"); }, {"epsilon:1.5", "[0, 1]"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:", "dqn"); }, {"needs a number"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:0.1x", "dqn"); }, {"needs a number"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("gaussian:-1", "td3"); }, {"negative"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("gaussian:0.1", "dqn"); }, {"actor-critic", "dqn"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:0.1", "td3"); }, {"discrete", "td3"});
-  expect_error<std::invalid_argument>([] { SourcePolicy::parse("boltzmann", "dqn"); }, {"boltzmann", "unknown"});
+  EXPECT_EQ(SourcePolicy::parse("greedy", Algo::Dqn).kind, SourcePolicy::Kind::Greedy);
+  EXPECT_EQ(SourcePolicy::parse("epsilon:0.25", Algo::Dqn).parameter, 0.25);
+  EXPECT_EQ(SourcePolicy::parse("epsilon:0.25", Algo::Dqn).text(), "epsilon:0.25");
+  EXPECT_EQ(SourcePolicy::parse("gaussian:0.1", Algo::Td3).text(), "gaussian:0.1");
+  EXPECT_EQ(SourcePolicy::parse("gaussian:0", Algo::Ddpg).kind, SourcePolicy::Kind::Gaussian);
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:1.5", Algo::Dqn); }, {"epsilon:1.5", "[0, 1]"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:", Algo::Dqn); }, {"needs a number"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:0.1x", Algo::Dqn); }, {"needs a number"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("gaussian:-1", Algo::Td3); }, {"negative"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("gaussian:0.1", Algo::Dqn); }, {"actor-critic", "dqn"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("epsilon:0.1", Algo::Td3); }, {"discrete", "td3"});
+  expect_error<std::invalid_argument>([] { SourcePolicy::parse("boltzmann", Algo::Dqn); }, {"boltzmann", "unknown"});
 }
 
 // ---- sample_z and the Z file ---------------------------------------------------------------

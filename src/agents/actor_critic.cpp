@@ -9,6 +9,7 @@
 
 #include "qshape/core/data_dir.hpp"
 #include "qshape/nn/loss.hpp"
+#include "qshape/agents/off_policy.hpp"
 #include "qshape/envs/env_batch.hpp"
 
 namespace qshape {
@@ -18,8 +19,6 @@ namespace {
 constexpr std::int64_t kMaxInt = std::numeric_limits<std::int64_t>::max();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr std::size_t kActionDim = PendulumSpec::kActionDim;
-
-// Stream domains (rng.hpp) of a run's randomness.
 
 // SB3 OrnsteinUhlenbeckActionNoise defaults.
 constexpr double kOuTheta = 0.15;
@@ -129,6 +128,68 @@ class ExplorationNoise {
   std::vector<double> state_;  // [action_dim][n] Ornstein-Uhlenbeck state
 };
 
+// TD3's and DDPG's part of the off-policy loop (off_policy.hpp): the actor's
+// actions (uniform before learning_starts) with exploration noise, and
+// transitions carrying Phi(s, a) under shaping.
+class ActorCriticLearner {
+ public:
+  ActorCriticLearner(const ActorCriticConfig& c, ActorCriticAgent<float>& agent, EnvBatch& env,
+                     ShapingPotential* potential)
+      : c_(c), agent_(agent), env_(env), potential_(potential), n_(env.size()),
+        noise_(c.action_noise, c.action_noise_std, n_), unit_(kActionDim * n_), torques_(kActionDim * n_),
+        phi_(potential ? n_ : 0), phi_next_(phi_.size()) {}
+
+  EnvBatch& env() { return env_; }
+
+  void act(const std::vector<float>& obs, bool random_phase, RandomStream& rng) {
+    if (random_phase) {
+      for (std::size_t i = 0; i < n_; ++i)
+        for (std::size_t k = 0; k < kActionDim; ++k) unit_[k * n_ + i] = static_cast<float>(rng.next_uniform(-1, 1));
+    } else {
+      agent_.act(obs.data(), n_, unit_.data());
+    }
+    noise_.apply(unit_.data(), rng);
+    const UnitActionMap& map = agent_.action_map();
+    for (std::size_t j = 0; j < unit_.size(); ++j) torques_[j] = static_cast<float>(map.torque(unit_[j]));
+    env_.step(torques_.data());
+  }
+
+  void store(ReplayBuffer& buffer, const std::vector<float>& obs, const std::vector<float>& next_obs) {
+    const EnvColumns<float>& out = env_.out();
+    for (std::size_t i = 0; i < n_; ++i)
+      if (out.terminated[i] || out.truncated[i]) noise_.reset(i);
+    if (potential_) potential_->evaluate_feature_major(obs.data(), torques_.data(), n_, phi_.data());
+    buffer.add_batch({.n = n_,
+                      .obs = obs,
+                      .next_obs = next_obs,
+                      .actions = unit_,
+                      .rewards = {out.reward.data(), n_},
+                      .terminated = {out.terminated.data(), n_},
+                      .truncated = {out.truncated.data(), n_},
+                      .phi = phi_,
+                      .phi_next = phi_next_});
+  }
+
+  void step_done(std::int64_t) {}
+  void collection_done(ReplayBuffer&) {}
+  void train_step(const Minibatch& minibatch, RandomStream& rng) { agent_.train_step(minibatch, rng); }
+
+  std::vector<double> evaluate(std::uint64_t seed) {
+    return evaluate_actor(agent_.actor(), env_.task(), c_.eval_episodes, seed);
+  }
+
+ private:
+  const ActorCriticConfig& c_;
+  ActorCriticAgent<float>& agent_;
+  EnvBatch& env_;
+  ShapingPotential* potential_;
+  std::size_t n_;
+  ExplorationNoise noise_;
+  std::vector<float> unit_;               // [action_dim][n] scaled actions y
+  std::vector<float> torques_;            // [action_dim][n] the torques y commands
+  std::vector<float> phi_, phi_next_;     // shaping: Phi(s, a); 0 (Phi(s', a') follows the current target actor)
+};
+
 }  // namespace
 
 const SettingsSchema<ActorCriticConfig>& ActorCriticConfig::schema() {
@@ -193,7 +254,7 @@ ActorCriticConfig actor_critic_preset(const std::string& algo, const std::string
 }
 
 TargetLearner target_learner(const ActorCriticConfig& c) {
-  return {.algo = c.algo, .net_arch = c.net_arch_actor, .net_arch_critic = c.net_arch_critic,
+  return {.algo = algo_by_name(c.algo), .net_arch = c.net_arch_actor, .net_arch_critic = c.net_arch_critic,
           .num_critics = c.num_critics(), .shaping_scale = c.shaping_scale};
 }
 
@@ -444,91 +505,26 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
   check_config(c);
   ActorCriticRun run;
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
-  const auto n = static_cast<std::size_t>(c.n_envs);
-  auto env = make_env(c.algo, task, n, seed);
-  const std::size_t obs_dim = env.obs_dim();
-  run.agent = std::make_unique<ActorCriticAgent<float>>(c, obs_dim, task, seed);
+  auto env = make_env(c.algo, task, static_cast<std::size_t>(c.n_envs), seed);
+  run.agent = std::make_unique<ActorCriticAgent<float>>(c, env.obs_dim(), task, seed);
   if (transfer && transfer->initial_actor)
     run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics, transfer->initial_optimizers);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
   if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale, transfer->spec.terminal);
-  // With shaping the buffer caches Phi(s, a); its phi_next column stays 0,
-  // since Phi(s', a') depends on the current target actor.
   run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
-                                                         .obs_dim = obs_dim,
+                                                         .obs_dim = env.obs_dim(),
                                                          .action_kind = ActionKind::continuous,
                                                          .action_dim = kActionDim,
                                                          .potentials = potential != nullptr});
-  ActorCriticAgent<float>& agent = *run.agent;
-  ReplayBuffer& buffer = *run.buffer;
-  TrainCurves& curves = run.curves;
-  const UnitActionMap& map = agent.action_map();
+  ActorCriticLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kActorCriticAgentDomain));
-  const std::uint64_t eval_seed_base = stream_key(seed, 0, kActorCriticEvalSeedDomain);
-  ExplorationNoise noise(c.action_noise, c.action_noise_std, n);
-
-  std::vector<float> obs(env.out().obs.begin(), env.out().obs.end());  // [obs_dim][n] before the step
-  std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
-  std::vector<float> unit(kActionDim * n);                          // [action_dim][n] scaled actions y
-  std::vector<float> torques(kActionDim * n);                       // [action_dim][n] the torques y commands
-  std::vector<float> phi(potential ? n : 0), phi_next(phi.size());   // shaping: Phi(s, a); 0
-  Minibatch minibatch;
-
-  std::int64_t num_timesteps = 0;
-  const bool per_episode = c.train_freq_unit == "episode";
-
-  const auto evaluate = [&] {
-    const auto index = static_cast<std::uint64_t>(curves.evals.size());
-    curves.evals.push_back({num_timesteps, evaluate_actor(agent.actor(), task, c.eval_episodes, eval_seed_base + index)});
-  };
-
-  while (num_timesteps < c.total_timesteps) {
-    // Collect train_freq steps or episodes (SB3 collect_rollouts).
-    std::int64_t collected = 0, episodes = 0;
-    while ((per_episode ? episodes : collected) < c.train_freq && num_timesteps < c.total_timesteps) {
-      if (num_timesteps < c.learning_starts) {
-        for (std::size_t i = 0; i < n; ++i)
-          for (std::size_t k = 0; k < kActionDim; ++k) unit[k * n + i] = static_cast<float>(rng.next_uniform(-1, 1));
-      } else {
-        agent.act(obs.data(), n, unit.data());
-      }
-      noise.apply(unit.data(), rng);
-      for (std::size_t j = 0; j < unit.size(); ++j) torques[j] = static_cast<float>(map.torque(unit[j]));
-      env.step(torques.data());
-      ++collected;
-      num_timesteps += c.n_envs;
-      episodes += static_cast<std::int64_t>(log.record_step(env.out(), n, num_timesteps, next_obs));
-      for (std::size_t i = 0; i < n; ++i)
-        if (env.out().terminated[i] || env.out().truncated[i]) noise.reset(i);
-      if (potential) potential->evaluate_feature_major(obs.data(), torques.data(), n, phi.data());
-      buffer.add_batch({.n = n,
-                        .obs = obs,
-                        .next_obs = next_obs,
-                        .actions = unit,
-                        .rewards = {env.out().reward.data(), n},
-                        .terminated = {env.out().terminated.data(), n},
-                        .truncated = {env.out().truncated.data(), n},
-                        .phi = phi,
-                        .phi_next = phi_next});
-      std::copy(env.out().obs.begin(), env.out().obs.end(), obs.begin());
-
-      // Periodic evaluations: before this phase's training.
-      if (log.evaluation_due(num_timesteps)) evaluate();
-    }
-    // SB3 train(): after learning_starts.
-    if (num_timesteps > c.learning_starts) {
-      const std::int64_t steps = c.gradient_steps >= 0 ? c.gradient_steps : collected * c.n_envs;
-      for (std::int64_t g = 0; g < steps; ++g) {
-        buffer.sample(static_cast<std::size_t>(c.batch_size), rng, minibatch);
-        agent.train_step(minibatch, rng);
-      }
-      curves.updates += steps;
-    }
-    log.phase_done(num_timesteps);
-  }
-  // The final evaluation, after the last training phase: of the network the run returns (and saves).
-  evaluate();
-  log.finish(num_timesteps);
+  train_off_policy({.total_timesteps = c.total_timesteps,
+                    .learning_starts = c.learning_starts,
+                    .train_freq = c.train_freq,
+                    .train_freq_in_episodes = c.train_freq_unit == "episode",
+                    .gradient_steps = c.gradient_steps,
+                    .batch_size = c.batch_size},
+                   learner, *run.buffer, rng, stream_key(seed, 0, kActorCriticEvalSeedDomain), log, run.curves);
   return run;
 }
 

@@ -1,12 +1,14 @@
 #include "qshape/agents/dqn.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <limits>
-#include <optional>
+#include <memory>
 #include <stdexcept>
 
 #include "qshape/core/data_dir.hpp"
+#include "qshape/agents/off_policy.hpp"
 #include "qshape/envs/env_batch.hpp"
 #include "qshape/nn/loss.hpp"
 
@@ -16,8 +18,6 @@ namespace {
 
 constexpr std::int64_t kMaxInt = std::numeric_limits<std::int64_t>::max();
 constexpr double kInf = std::numeric_limits<double>::infinity();
-
-// Stream domains (rng.hpp) of a run's randomness.
 
 std::vector<Eigen::Index> layer_sizes(std::size_t obs_dim, const std::vector<std::int64_t>& arch, std::size_t out) {
   std::vector<Eigen::Index> sizes{static_cast<Eigen::Index>(obs_dim)};
@@ -109,6 +109,79 @@ class PhasePotentials {
   const Eigen::MatrixXf no_torques_;  // a DQN source reads no action
 };
 
+// DQN's part of the off-policy loop (off_policy.hpp): epsilon-greedy
+// actions, transitions with their phase's potentials, SB3's per-step target
+// update and exploration schedule.
+class DqnLearner {
+ public:
+  DqnLearner(const DqnConfig& c, DqnAgent& agent, EnvBatch& env, ShapingPotential* potential)
+      : c_(c), agent_(agent), env_(env), n_(env.size()), num_actions_(env.task().action_space.num_actions()),
+        actions_(n_), greedy_(n_), no_potential_(potential ? n_ : 0, 0.0f),
+        target_every_(std::max<std::int64_t>(c.target_update_interval / c.n_envs, 1)),
+        exploration_rate_(c.exploration_initial_eps) {
+    const std::vector<float> first_obs(env.out().obs.begin(), env.out().obs.end());
+    if (potential)
+      potentials_ = std::make_unique<PhasePotentials>(*potential, env.obs_dim(), n_,
+                                                      static_cast<std::size_t>(c.train_freq), first_obs);
+  }
+
+  EnvBatch& env() { return env_; }
+
+  void act(const std::vector<float>& obs, bool random_phase, RandomStream& rng) {
+    if (!random_phase) agent_.greedy_actions(obs.data(), n_, greedy_.data());
+    for (std::size_t i = 0; i < n_; ++i) {
+      const bool explore = random_phase || rng.next_unit() < exploration_rate_;
+      actions_[i] = explore ? static_cast<std::int32_t>(rng.next_below(num_actions_)) : greedy_[i];
+    }
+    env_.step(actions_.data());
+  }
+
+  void store(ReplayBuffer& buffer, const std::vector<float>& obs, const std::vector<float>& next_obs) {
+    // A phase longer than the buffer would overwrite its own staged slots.
+    if (potentials_ && (potentials_->steps() + 1) * n_ > buffer.capacity()) potentials_->flush(buffer);
+    const std::size_t first_slot = buffer.position();
+    const EnvColumns<float>& out = env_.out();
+    buffer.add_batch({.n = n_,
+                      .obs = obs,
+                      .next_obs = next_obs,
+                      .discrete_actions = actions_,
+                      .rewards = {out.reward.data(), n_},
+                      .terminated = {out.terminated.data(), n_},
+                      .truncated = {out.truncated.data(), n_},
+                      .phi = no_potential_,
+                      .phi_next = no_potential_});
+    if (potentials_) potentials_->stage(next_obs, out, first_slot);
+  }
+
+  // SB3 _on_step.
+  void step_done(std::int64_t num_timesteps) {
+    if (++n_calls_ % target_every_ == 0) agent_.update_target();
+    exploration_rate_ = dqn_exploration_rate(c_, static_cast<double>(num_timesteps) / c_.total_timesteps);
+  }
+
+  void collection_done(ReplayBuffer& buffer) {
+    if (potentials_) potentials_->flush(buffer);
+  }
+
+  void train_step(const Minibatch& minibatch, RandomStream&) { agent_.train_step(minibatch); }
+
+  std::vector<double> evaluate(std::uint64_t seed) {
+    return evaluate_dqn(agent_.q_network(), env_.task(), c_.eval_episodes, seed);
+  }
+
+ private:
+  const DqnConfig& c_;
+  DqnAgent& agent_;
+  EnvBatch& env_;
+  std::size_t n_, num_actions_;
+  std::vector<std::int32_t> actions_, greedy_;
+  std::unique_ptr<PhasePotentials> potentials_;  // shaping: each phase's potentials, filled in at its end
+  const std::vector<float> no_potential_;      // placeholders until the phase ends
+  std::int64_t target_every_;
+  std::int64_t n_calls_ = 0;
+  double exploration_rate_;
+};
+
 }  // namespace
 
 const SettingsSchema<DqnConfig>& DqnConfig::schema() {
@@ -155,7 +228,7 @@ DqnConfig dqn_preset(const std::string& name) {
 }
 
 TargetLearner target_learner(const DqnConfig& c) {
-  return {.algo = "dqn", .net_arch = c.net_arch, .net_arch_critic = {}, .num_critics = 0,
+  return {.algo = Algo::Dqn, .net_arch = c.net_arch, .net_arch_critic = {}, .num_critics = 0,
           .shaping_scale = c.shaping_scale};
 }
 
@@ -279,11 +352,8 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
                  Transfer* transfer) {
   DqnRun run;
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
-  const auto n = static_cast<std::size_t>(c.n_envs);
-  auto env = make_env(task, n, seed);
-  const std::size_t obs_dim = env.obs_dim();
-  const std::size_t num_actions = task.action_space.num_actions();
-  run.agent = std::make_unique<DqnAgent>(c, obs_dim, num_actions, seed);
+  auto env = make_env(task, static_cast<std::size_t>(c.n_envs), seed);
+  run.agent = std::make_unique<DqnAgent>(c, env.obs_dim(), task.action_space.num_actions(), seed);
   if (transfer && transfer->initial_q)
     run.agent->load_q_network(*transfer->initial_q,
                               transfer->initial_optimizers.empty() ? nullptr : &transfer->initial_optimizers[0]);
@@ -291,85 +361,20 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
   if (potential) {
     if (potential->takes_action())
       throw std::invalid_argument("dqn shaping needs a DQN source (state embeddings z(s)), got a " +
-                                  potential->source().info.algo + " source");
+                                  algo_name(potential->source().info.algo) + " source");
     run.agent->enable_shaping(transfer->shaping_scale, transfer->spec.terminal);
   }
   run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{
-      .capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = obs_dim, .potentials = potential != nullptr});
-  DqnAgent& agent = *run.agent;
-  ReplayBuffer& buffer = *run.buffer;
-  TrainCurves& curves = run.curves;
+      .capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = env.obs_dim(), .potentials = potential != nullptr});
+  DqnLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kDqnAgentDomain));
-  const std::uint64_t eval_seed_base = stream_key(seed, 0, kDqnEvalSeedDomain);
-
-  std::vector<float> obs(env.out().obs.begin(), env.out().obs.end());  // [obs_dim][n] before the step
-  std::vector<float> next_obs(obs.size());                          // [obs_dim][n] s' of each transition
-  std::vector<std::int32_t> actions(n), greedy(n);
-  // Shaping: the potentials of each phase's transitions, filled in at its end.
-  std::optional<PhasePotentials> potentials;
-  if (potential) potentials.emplace(*potential, obs_dim, n, static_cast<std::size_t>(c.train_freq), obs);
-  const std::vector<float> no_potential(potential ? n : 0, 0.0f);  // placeholders until the phase ends
-  Minibatch minibatch;
-
-  std::int64_t num_timesteps = 0, n_calls = 0;
-  const std::int64_t target_every = std::max<std::int64_t>(c.target_update_interval / c.n_envs, 1);
-  double exploration_rate = c.exploration_initial_eps;
-
-  const auto evaluate = [&] {
-    const auto index = static_cast<std::uint64_t>(curves.evals.size());
-    curves.evals.push_back(
-        {num_timesteps, evaluate_dqn(agent.q_network(), task, c.eval_episodes, eval_seed_base + index)});
-  };
-
-  while (num_timesteps < c.total_timesteps) {
-    // Collect train_freq vector steps (SB3 collect_rollouts).
-    std::int64_t collected = 0;
-    for (; collected < c.train_freq && num_timesteps < c.total_timesteps; ++collected) {
-      const bool random_phase = num_timesteps < c.learning_starts;
-      if (!random_phase) agent.greedy_actions(obs.data(), n, greedy.data());
-      for (std::size_t i = 0; i < n; ++i) {
-        const bool explore = random_phase || rng.next_unit() < exploration_rate;
-        actions[i] = explore ? static_cast<std::int32_t>(rng.next_below(num_actions)) : greedy[i];
-      }
-      env.step(actions.data());
-      num_timesteps += c.n_envs;
-      log.record_step(env.out(), n, num_timesteps, next_obs);
-      // A phase longer than the buffer would overwrite its own staged slots.
-      if (potentials && (potentials->steps() + 1) * n > buffer.capacity()) potentials->flush(buffer);
-      const std::size_t first_slot = buffer.position();
-      buffer.add_batch({.n = n,
-                        .obs = obs,
-                        .next_obs = next_obs,
-                        .discrete_actions = actions,
-                        .rewards = {env.out().reward.data(), n},
-                        .terminated = {env.out().terminated.data(), n},
-                        .truncated = {env.out().truncated.data(), n},
-                        .phi = no_potential,
-                        .phi_next = no_potential});
-      if (potentials) potentials->stage(next_obs, env.out(), first_slot);
-      std::copy(env.out().obs.begin(), env.out().obs.end(), obs.begin());
-
-      // SB3 _on_step: target update and exploration schedule.
-      if (++n_calls % target_every == 0) agent.update_target();
-      exploration_rate = dqn_exploration_rate(c, static_cast<double>(num_timesteps) / c.total_timesteps);
-      // Periodic evaluations: before this phase's training.
-      if (log.evaluation_due(num_timesteps)) evaluate();
-    }
-    if (potentials) potentials->flush(buffer);  // the phase's potentials, before any sampling
-    // SB3 train(): after learning_starts.
-    if (num_timesteps > c.learning_starts) {
-      const std::int64_t steps = c.gradient_steps >= 0 ? c.gradient_steps : collected * c.n_envs;
-      for (std::int64_t g = 0; g < steps; ++g) {
-        buffer.sample(static_cast<std::size_t>(c.batch_size), rng, minibatch);
-        agent.train_step(minibatch);
-      }
-      curves.updates += steps;
-    }
-    log.phase_done(num_timesteps);
-  }
-  // The final evaluation, after the last training phase: of the network the run returns (and saves).
-  evaluate();
-  log.finish(num_timesteps);
+  train_off_policy({.total_timesteps = c.total_timesteps,
+                    .learning_starts = c.learning_starts,
+                    .train_freq = c.train_freq,
+                    .train_freq_in_episodes = false,
+                    .gradient_steps = c.gradient_steps,
+                    .batch_size = c.batch_size},
+                   learner, *run.buffer, rng, stream_key(seed, 0, kDqnEvalSeedDomain), log, run.curves);
   return run;
 }
 

@@ -29,7 +29,7 @@ std::vector<Eigen::Index> sizes_of(Eigen::Index in, const std::vector<std::int64
 }
 
 // The RunInfo of a source that exists only in memory.
-RunInfo identity_of(const std::string& task, const std::string& algo) {
+RunInfo identity_of(const std::string& task, Algo algo) {
   RunInfo info;
   info.task = task;
   info.algo = algo;
@@ -37,17 +37,17 @@ RunInfo identity_of(const std::string& task, const std::string& algo) {
 }
 
 // A frozen source of the given shape with random weights, and a random Z stamped with its hash.
-Transfer random_shaping(const std::string& algo, const std::string& source_task, const Task& target,
+Transfer random_shaping(Algo algo, const std::string& source_task, const Task& target,
                         std::vector<Eigen::Index> sizes) {
   RandomStream rng(stream_key(1, 0, 99));
   const Mlp<float> embedding_net(sizes, rng);
   std::optional<Mlp<float>> actor;
-  if (algo != "dqn") actor.emplace(std::vector<Eigen::Index>{sizes.front() - 1, 8, 1}, rng);
+  if (!algo_traits(algo).discrete) actor.emplace(std::vector<Eigen::Index>{sizes.front() - 1, 8, 1}, rng);
   std::vector<const Mlp<float>*> nets;
   if (actor) nets.push_back(&*actor);
   nets.push_back(&embedding_net);
   SourceModel source =
-      SourceModel::from_networks("random " + algo + " source", identity_of(source_task, algo), task_by_name(source_task), nets);
+      SourceModel::from_networks("random " + algo_name(algo) + " source", identity_of(source_task, algo), task_by_name(source_task), nets);
   ZSet z;
   z.embeddings.resize(source.embedding_dim(), kZSize);
   for (Eigen::Index i = 0; i < z.embeddings.size(); ++i) z.embeddings.data()[i] = static_cast<float>(rng.next_unit());
@@ -108,7 +108,7 @@ TrainBenchResult dqn_case(const std::string& preset, std::int64_t steps, std::in
   return time_both(
       "dqn " + preset + " acrobot-restricted", repetitions,
       [&](Transfer* t) { return train_dqn(c, target, 0, {}, t).curves; },
-      [&] { return random_shaping("dqn", "acrobot", target, sizes_of(6, c.net_arch, 3)); });
+      [&] { return random_shaping(Algo::Dqn, "acrobot", target, sizes_of(6, c.net_arch, 3)); });
 }
 
 TrainBenchResult actor_critic_case(const std::string& algo, const std::string& preset, std::int64_t steps,
@@ -121,7 +121,7 @@ TrainBenchResult actor_critic_case(const std::string& algo, const std::string& p
   return time_both(
       algo + " " + preset + " pendulum-restricted", repetitions,
       [&](Transfer* t) { return train_actor_critic(c, target, 0, {}, t).curves; },
-      [&] { return random_shaping(algo, "pendulum", target, sizes_of(4, c.net_arch_critic, 1)); });
+      [&] { return random_shaping(algo_by_name(algo), "pendulum", target, sizes_of(4, c.net_arch_critic, 1)); });
 }
 
 }  // namespace

@@ -162,7 +162,7 @@ void run_potential(const PotentialOptions& o) {
   root.set_attr_string("source_task", source.task.name);
   root.set_attr_string("task", target.name);
   root.set_attr_string("action_space", target.action_space.describe());
-  root.set_attr_string("algo", source.info.algo);
+  root.set_attr_string("algo", algo_name(source.info.algo));
   root.set_attr_string("network", source.network_name);
   root.set_attr_int("embedding_layer", source.embedding_net.num_layers() - 2);
   root.set_attr_int("z_size", z.embeddings.cols());

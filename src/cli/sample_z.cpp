@@ -43,7 +43,7 @@ void run_sample_z(const SampleZOptions& o) {
   write_z_file(o.out, z, rollout);
   std::printf("%s: |Z| = %lld pairs, d = %lld (%s of %s on %s, %s), %lld %s episodes, mean return %.2f\n",
               o.out.c_str(), static_cast<long long>(z.embeddings.cols()), static_cast<long long>(z.embeddings.rows()),
-              z.network_name.c_str(), source.info.algo.c_str(), z.source_task.c_str(), z.model_hash.c_str(),
+              z.network_name.c_str(), algo_name(source.info.algo).c_str(), z.source_task.c_str(), z.model_hash.c_str(),
               static_cast<long long>(o.episodes), rollout.policy.c_str(), rollout.mean_return());
 }
 

@@ -151,7 +151,7 @@ Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetL
 }
 
 RunInfo run_info(const TrainOptions& o, const Task& task, const Transfer& transfer, std::string config_toml) {
-  return {task.name, o.algo, o.method, o.seed, std::move(config_toml), transfer.source_model, transfer.source_hash,
+  return {task.name, algo_by_name(o.algo), o.method, o.seed, std::move(config_toml), transfer.source_model, transfer.source_hash,
           parse_method(o.method).uses_shaping() ? o.z : std::string()};
 }
 
@@ -372,7 +372,7 @@ void add_eval_command(CLI::App& app) {
     const auto s = return_stats(returns);
     if (!json.to_stdout())
       std::printf("%s (%s on %s, seed %llu): %lld greedy episodes: mean %.2f std %.2f min %.2f max %.2f\n",
-                  path->c_str(), model.info.algo.c_str(), task.name.c_str(),
+                  path->c_str(), algo_name(model.info.algo).c_str(), task.name.c_str(),
                   static_cast<unsigned long long>(model.info.seed), static_cast<long long>(*episodes), s.mean, s.std,
                   s.min, s.max);
     if (!json.active()) return;
@@ -380,7 +380,7 @@ void add_eval_command(CLI::App& app) {
     j.begin_object()
         .field("command", "eval")
         .field("run", *path)
-        .field("algo", model.info.algo)
+        .field("algo", algo_name(model.info.algo))
         .field("task", task.name)
         .field("run_seed", model.info.seed)
         .field("seed", *seed)

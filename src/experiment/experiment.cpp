@@ -38,7 +38,7 @@ std::string z_policy(const std::string& grid_policy, const AlgoConfig& config) {
   return ac.action_noise == "none" ? "greedy" : "gaussian:" + std::to_string(ac.action_noise_std);
 }
 
-RunInfo identity(const RunSpec& run, const std::string& algo, const std::string& config_toml) {
+RunInfo identity(const RunSpec& run, Algo algo, const std::string& config_toml) {
   RunInfo info;
   info.task = run.task;
   info.algo = algo;

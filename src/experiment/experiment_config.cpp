@@ -267,9 +267,10 @@ class Parser {
     check_keys(table, known, "[[cell]]");
 
     const toml::node& algo = required(table, "algo", context, "one of " + joined(algo_names()));
-    cell.algo = string_of(algo, "algo");
-    if (!contains(algo_names(), cell.algo))
-      fail(algo, "unknown algo '" + cell.algo + "'; known algos: " + joined(algo_names()));
+    const std::string algo_text = string_of(algo, "algo");
+    if (!contains(algo_names(), algo_text))
+      fail(algo, "unknown algo '" + algo_text + "'; known algos: " + joined(algo_names()));
+    cell.algo = algo_by_name(algo_text);
 
     const toml::node& source = required(table, "source_task", context, "a target needs its source task");
     cell.source_task = string_of(source, "source_task");
@@ -281,10 +282,10 @@ class Parser {
       fail(target, "target " + cell.target_task + " (" + target_task.family_name() +
                        " family) cannot take a source of family " + source_task.family_name() + " (source_task " +
                        cell.source_task + ")");
-    const bool discrete = algo_traits(algo_by_name(cell.algo)).discrete;
+    const bool discrete = algo_traits(cell.algo).discrete;
     for (const Task* task : {&source_task, &target_task})
       if (task->action_space.is_discrete() != discrete)
-        fail(algo, "algo " + cell.algo + " needs a " + (discrete ? "discrete" : "continuous") + " task, but " +
+        fail(algo, "algo " + algo_text + " needs a " + (discrete ? "discrete" : "continuous") + " task, but " +
                        task->name + " has a " + (discrete ? "continuous" : "discrete") + " action space" +
                        (discrete ? " (use td3 or ddpg)" : " (use dqn)"));
 
@@ -293,7 +294,7 @@ class Parser {
       if (cell.name.empty() || cell.name == "." || cell.name.find('/') != std::string::npos)
         fail(*name, "cell name '" + cell.name + "' must be non-empty, not '.', and contain no '/'");
     } else {
-      cell.name = cell.algo + ":" + cell.source_task + "->" + cell.target_task;
+      cell.name = algo_text + ":" + cell.source_task + "->" + cell.target_task;
     }
 
     const toml::node& steps_s = required(table, "source_steps", context);
@@ -326,7 +327,7 @@ class Parser {
       check_z_policy(cell.z_policy, cell, policy);
     }
 
-    const toml::node& preset = required(table, "preset", context, "data/presets/" + cell.algo + "/<preset>.toml");
+    const toml::node& preset = required(table, "preset", context, "data/presets/" + algo_text + "/<preset>.toml");
     cell.preset = string_of(preset, "preset");
     cell.overrides = overrides_of(table, "overrides");
     cell.source_overrides = overrides_of(table, "source_overrides");
@@ -337,7 +338,7 @@ class Parser {
         cell.source_config = resolve(dqn_preset(cell.preset), cell, cell.source_overrides, cell.source_steps);
         cell.target_config = resolve(dqn_preset(cell.preset), cell, cell.target_overrides, cell.target_steps);
       } else {
-        const ActorCriticConfig base = actor_critic_preset(cell.algo, cell.preset);
+        const ActorCriticConfig base = actor_critic_preset(algo_text, cell.preset);
         cell.source_config = resolve(base, cell, cell.source_overrides, cell.source_steps);
         cell.target_config = resolve(base, cell, cell.target_overrides, cell.target_steps);
       }

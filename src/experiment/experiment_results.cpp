@@ -18,7 +18,7 @@ void write_run(const h5::Group& group, const GridConfig& grid, const RunSpec& ru
   group.set_attr_string("run_id", run.id);
   group.set_attr_string("cell", cell.name);
   group.set_attr_string("role", run.role == RunRole::Source ? "source" : "target");
-  group.set_attr_string("algo", cell.algo);
+  group.set_attr_string("algo", algo_name(cell.algo));
   group.set_attr_string("method", run.method);
   if (run.role == RunRole::Target) write_method_attributes(group, run.method);
   group.set_attr_int("seed", static_cast<std::int64_t>(run.seed));

@@ -125,7 +125,7 @@ void write_summary(const h5::Group& root, const std::vector<MethodCurves>& group
                                    [&](const CellSpec& c) { return c.name == g.cell; });
       if (it == grid->cells.end())
         throw std::invalid_argument("write_summary: cell '" + g.cell + "' is not a cell of grid " + grid->name);
-      cell.set_attr_string("algo", it->algo);
+      cell.set_attr_string("algo", algo_name(it->algo));
       cell.set_attr_string("source_task", it->source_task);
       cell.set_attr_string("target_task", it->target_task);
       cell.set_attr_string("preset", it->preset);

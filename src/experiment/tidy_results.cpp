@@ -42,7 +42,7 @@ std::map<std::string, Cell> cells_of(const h5::Group& root) {
   if (root.has_attr("grid_config")) {
     try {
       for (const CellSpec& cell : parse_grid_config(root.attr_string("grid_config"), "grid_config").cells)
-        cells.emplace(cell.name, Cell{cell.algo, cell.source_task, cell.target_task});
+        cells.emplace(cell.name, Cell{algo_name(cell.algo), cell.source_task, cell.target_task});
     } catch (const std::exception&) {
       // A grid this build cannot parse describes no cells; /summary may still.
     }

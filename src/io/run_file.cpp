@@ -230,7 +230,7 @@ void write_run_file(const std::string& path, const RunInfo& info, const Task& ta
   const auto root = writer.root();
   h5::write_format(root, kRunFormat, kRunFormatVersion);
   root.set_attr_string("task", info.task);
-  root.set_attr_string("algo", info.algo);
+  root.set_attr_string("algo", algo_name(info.algo));
   root.set_attr_string("method", info.method);
   write_method_attributes(root, info.method);
   root.set_attr_int("seed", static_cast<std::int64_t>(info.seed));
@@ -266,7 +266,11 @@ RunInfo run_info_of(const std::string& path, const h5::Group& root) {
     throw std::runtime_error(path + ": not a qshape run file: " + e.what());
   }
   info.task = root.attr_string("task");
-  info.algo = root.attr_string("algo");
+  try {
+    info.algo = algo_by_name(root.attr_string("algo"));
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
   info.method = root.attr_string("method");
   info.seed = static_cast<std::uint64_t>(root.attr_int("seed"));
   info.config_toml = root.attr_string("config");
@@ -325,15 +329,9 @@ LoadedModel load_run_model(const std::string& path, const std::string& network) 
 
 SourceModel load_source_model(const std::string& run_path) {
   RunInfo info = read_run_info(run_path);
-  const Algo algo = [&] {
-    try {
-      return algo_by_name(info.algo);
-    } catch (const std::invalid_argument& e) {
-      throw std::runtime_error(run_path + ": " + e.what());
-    }
-  }();
+  const Algo algo = info.algo;
   if (!algo_traits(algo).discrete && info.format_version < 2)
-    throw std::runtime_error(run_path + ": a " + info.algo + " run of format version " +
+    throw std::runtime_error(run_path + ": a " + algo_name(algo) + " run of format version " +
                              std::to_string(info.format_version) +
                              ", whose critics read torques in N m; sources now read scaled actions in [-1, 1] "
                              "(SB3's units): retrain the source with this qshape");

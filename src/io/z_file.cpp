@@ -88,14 +88,14 @@ void write_z_file(const std::string& path, const ZSet& z, const ZRollout& r) {
   // Minari's root attributes.
   root.set_attr_int("total_episodes", static_cast<std::int64_t>(r.episodes.size()));
   root.set_attr_int("total_steps", r.total_steps());
-  root.set_attr_string("dataset_id", "qshape/" + z.source_task + "-" + r.algo + "-z-v0");
+  root.set_attr_string("dataset_id", "qshape/" + z.source_task + "-" + algo_name(r.algo) + "-z-v0");
   // Ours: where Z came from.
   root.set_attr_string("model_hash", z.model_hash);
   root.set_attr_string("network", z.network_name);
   root.set_attr_int("embedding_layer", r.embedding_layer);
   root.set_attr_string("source_model", r.source_model);
   root.set_attr_string("source_task", z.source_task);
-  root.set_attr_string("algo", r.algo);
+  root.set_attr_string("algo", algo_name(r.algo));
   root.set_attr_string("policy", r.policy);
   root.set_attr_int("episodes", static_cast<std::int64_t>(r.episodes.size()));
   root.set_attr_int("seed", static_cast<std::int64_t>(r.seed));
@@ -184,7 +184,7 @@ ZFile read_z_file(const std::string& path) {
   ZRollout& r = out.rollout;
   const auto size = static_cast<std::size_t>(out.z.embeddings.cols());
   r.source_model = root.attr_string("source_model");
-  r.algo = attr_one_of(root, "algo", algo_names());
+  r.algo = algo_by_name(attr_one_of(root, "algo", algo_names()));
   r.policy = root.attr_string("policy");
   r.seed = static_cast<std::uint64_t>(root.attr_int("seed"));
   r.embedding_layer = root.attr_int("embedding_layer");

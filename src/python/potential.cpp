@@ -69,7 +69,7 @@ class Potential {
     const bool with_torques = potential_->takes_action();
     if (with_torques) {
       if (actions.is_none())
-        throw py::value_error("the potential of an actor-critic source (" + potential_->source().info.algo +
+        throw py::value_error("the potential of an actor-critic source (" + algo_name(potential_->source().info.algo) +
                               ") reads actions: pass phi(obs, torques) with torques (B,)");
       py::array a = py::array::ensure(actions);
       if (!a || a.dtype().kind() != 'f')
@@ -84,7 +84,7 @@ class Potential {
         if (!std::isfinite(torques.data()[j]))
           throw py::value_error("torque " + std::to_string(j) + " is not finite (as float32)");
     } else if (!actions.is_none()) {
-      throw py::value_error("the potential of a " + potential_->source().info.algo +
+      throw py::value_error("the potential of a " + algo_name(potential_->source().info.algo) +
                             " source reads no actions: call phi(obs)");
     }
     py::array_t<float> phi(b);
@@ -138,13 +138,13 @@ void bind_potential(py::module_& m) {
       .def_property_readonly("embedding_dim",
                              [](const Potential& p) { return p.potential().source().embedding_dim(); })
       .def_property_readonly("z_size", &Potential::z_size)
-      .def_property_readonly("algo", [](const Potential& p) { return p.potential().source().info.algo; })
+      .def_property_readonly("algo", [](const Potential& p) { return algo_name(p.potential().source().info.algo); })
       .def_property_readonly("source_task", [](const Potential& p) { return p.potential().source().task.name; })
       .def_property_readonly("target_task", [](const Potential& p) { return p.target().name; })
       .def_property_readonly("seed", [](const Potential& p) { return p.seed(); })
       .def_property_readonly("model_hash", [](const Potential& p) { return p.potential().source().model_hash; })
       .def("__repr__", [](const Potential& p) {
-        return "qshape.Potential(source='" + p.potential().source().path + "' (" + p.potential().source().info.algo +
+        return "qshape.Potential(source='" + p.potential().source().path + "' (" + algo_name(p.potential().source().info.algo) +
                " on " + p.potential().source().task.name + "), target_task='" + p.target().name + "', kind='" +
                potential_name(p.kind()) + "')";
       });

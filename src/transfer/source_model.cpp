@@ -58,10 +58,10 @@ std::string text_hash(std::string_view text) {
 SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task,
                                        const std::vector<const Mlp<float>*>& nets,
                                        std::vector<AdamState<float>> optimizers) {
-  const AlgoTraits& traits = algo_traits(algo_by_name(info.algo));
+  const AlgoTraits& traits = algo_traits(info.algo);
   const bool dqn = traits.discrete;
   if (nets.size() < (dqn ? 1u : 2u) || (dqn && nets.size() != 1))
-    throw std::invalid_argument(path + ": a " + info.algo + " source needs " +
+    throw std::invalid_argument(path + ": a " + algo_name(info.algo) + " source needs " +
                                 (dqn ? "its q_network" : "its actor and critics"));
   SourceModel source{.path = std::move(path),
                      .info = std::move(info),
@@ -86,7 +86,7 @@ SourceModel SourceModel::from_networks(std::string path, RunInfo info, Task task
   }
   if (!dqn) {
     if (source.task.action_space.is_discrete())
-      throw std::runtime_error(source.path + ": a " + source.info.algo + " source on the discrete task '" +
+      throw std::runtime_error(source.path + ": a " + algo_name(source.info.algo) + " source on the discrete task '" +
                                source.task.name + "'");
     source.unit_map.emplace(source.task);
     source.actor = *nets[0];

@@ -20,6 +20,7 @@ struct AlgoTraits {
 };
 
 const AlgoTraits& algo_traits(Algo algo);
+inline const std::string& algo_name(Algo algo) { return algo_traits(algo).name; }
 // Every algorithm's name, in the enum's order.
 const std::vector<std::string>& algo_names();
 // The algorithm of that name; throws std::invalid_argument naming it and the known ones.

@@ -4,11 +4,13 @@
 #include <cstdint>
 #include <string>
 
+#include "qshape/core/algo.hpp"
+
 namespace qshape {
 
 struct RunInfo {
   std::string task;
-  std::string algo;
+  Algo algo = Algo::Dqn;
   std::string method = "scratch";  // the method's label (method.hpp, MethodSpec::label)
   std::uint64_t seed = 0;
   std::string config_toml;  // every setting, as TOML

@@ -48,6 +48,7 @@
 
 #include "qshape/agents/actor_critic.hpp"
 #include "qshape/agents/dqn.hpp"
+#include "qshape/core/algo.hpp"
 #include "qshape/core/settings.hpp"
 
 namespace qshape {
@@ -75,7 +76,7 @@ struct ZSettings {
 // with its methods.
 struct CellSpec {
   std::string name;  // unique in the grid, no '/'; HDF5 group name of the cell
-  std::string algo;  // "dqn", "td3" or "ddpg"
+  Algo algo = Algo::Dqn;
   std::string source_task;
   std::string target_task;
   std::string preset;

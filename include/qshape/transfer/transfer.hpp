@@ -28,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "qshape/core/algo.hpp"
 #include "qshape/transfer/method.hpp"
 #include "qshape/nn/mlp.hpp"
 #include "qshape/transfer/source_model.hpp"
@@ -52,7 +53,7 @@ struct Transfer {
 
 // What make_transfer needs to know of the target learner.
 struct TargetLearner {
-  std::string algo;                           // "dqn", "td3" or "ddpg"
+  Algo algo = Algo::Dqn;
   std::vector<std::int64_t> net_arch;         // dqn: the Q-network's hidden widths; td3/ddpg: the actor's
   std::vector<std::int64_t> net_arch_critic;  // td3/ddpg
   std::size_t num_critics = 0;                // td3: 2, ddpg: 1

@@ -28,7 +28,7 @@ struct SourcePolicy {
   // Parses "greedy", "epsilon:<eps>" (eps in [0, 1], DQN sources only) or
   // "gaussian:<std>" (std >= 0, actor-critic sources only); throws
   // std::invalid_argument naming the text, the algo and what is accepted.
-  static SourcePolicy parse(const std::string& text, const std::string& algo);
+  static SourcePolicy parse(const std::string& text, Algo algo);
   // The canonical text ("greedy", "epsilon:0.05", ...), as stored in the Z file.
   std::string text() const;
 };
@@ -50,7 +50,7 @@ struct ZEpisode {
 // Everything a Z file holds besides the ZSet itself.
 struct ZRollout {
   std::string source_model;     // path of the source run file
-  std::string algo;             // "dqn", "td3" or "ddpg"
+  Algo algo = Algo::Dqn;
   std::string policy;           // SourcePolicy::text()
   std::uint64_t seed = 0;       // seed of the environment batch (and of the policy noise)
   std::int64_t embedding_layer = 0;  // index of the Linear layer whose ReLU output is z (as save_mlp writes it)
