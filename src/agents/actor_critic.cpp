@@ -114,6 +114,9 @@ class ExplorationNoise {
         unit[at] = static_cast<float>(std::clamp(static_cast<double>(unit[at]) + noise, -1.0, 1.0));
       }
   }
+  // The Ornstein-Uhlenbeck processes' state (empty for the other kinds).
+  std::span<double> state() { return state_; }
+  std::span<const double> state() const { return state_; }
   // Restarts env i's process (its episode ended).
   void reset(std::size_t i) {
     if (kind_ != Kind::OrnsteinUhlenbeck) return;
@@ -150,7 +153,11 @@ class ActorCriticLearner {
     }
     noise_.apply(unit_.data(), rng);
     const UnitActionMap& map = agent_.action_map();
-    for (std::size_t j = 0; j < unit_.size(); ++j) torques_[j] = static_cast<float>(map.torque(unit_[j]));
+    for (std::size_t j = 0; j < unit_.size(); ++j) {
+      if (!std::isfinite(unit_[j]))
+        throw DivergedError("actor", "action of env " + std::to_string(j % n_) + " is " + std::to_string(unit_[j]));
+      torques_[j] = static_cast<float>(map.torque(unit_[j]));
+    }
     env_.step(torques_.data());
   }
 
@@ -176,6 +183,16 @@ class ActorCriticLearner {
 
   std::vector<double> evaluate(std::uint64_t seed) {
     return evaluate_actor(agent_.actor(), env_.task(), c_.eval_episodes, seed);
+  }
+
+  void save_state(StateArchive& archive) const {
+    agent_.save_state(archive, "learner");
+    archive.put("learner/noise", std::as_const(noise_).state());
+  }
+
+  void restore_state(const StateArchive& archive) {
+    agent_.restore_state(archive, "learner");
+    archive.get("learner/noise", noise_.state());
   }
 
  private:
@@ -390,12 +407,17 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
       add_shaping_term<Scalar>(target_, terminated, phi_, phi_next_, config_.gamma, shaping_scale_, terminal_);
     }
     ActorCriticStep step{critic_loss_gradient(obs, actions, target_), false, std::nan("")};
+    if (!std::isfinite(step.critic_loss))
+      throw DivergedError(critics_.size() > 1 ? "critics" : "critic_0",
+                          "TD loss is " + std::to_string(step.critic_loss));
     for (std::size_t i = 0; i < critics_.size(); ++i)
       critic_adams_[i].step(critics_[i].parameters(), critics_[i].gradients());
     ++num_updates_;
     if (num_updates_ % config_.policy_delay == 0) {
       step.actor_updated = true;
       step.actor_loss = actor_loss_gradient(obs);
+      if (!std::isfinite(step.actor_loss))
+        throw DivergedError("actor", "loss is " + std::to_string(step.actor_loss));
       actor_adam_.step(actor_.parameters(), actor_.gradients());
       for (std::size_t i = 0; i < critics_.size(); ++i) polyak_update(target_critics_[i], critics_[i], config_.tau);
       polyak_update(target_actor_, actor_, config_.tau);
@@ -412,6 +434,34 @@ ActorCriticStep ActorCriticAgent<Scalar>::train_step(const Minibatch& batch, Ran
     terminated_ = batch.terminated.template cast<Scalar>();
     return run(obs_, actions_, next_obs_, rewards_, terminated_);
   }
+}
+
+template <class Scalar>
+void ActorCriticAgent<Scalar>::save_state(StateArchive& archive, const std::string& prefix) const {
+  save_network(archive, prefix + "/actor", actor_);
+  save_network(archive, prefix + "/target_actor", target_actor_);
+  save_optimizer(archive, prefix + "/optimizer/actor", actor_adam_);
+  for (std::size_t i = 0; i < critics_.size(); ++i) {
+    const std::string name = "critic_" + std::to_string(i);
+    save_network(archive, prefix + "/" + name, critics_[i]);
+    save_network(archive, prefix + "/target_" + name, target_critics_[i]);
+    save_optimizer(archive, prefix + "/optimizer/" + name, critic_adams_[i]);
+  }
+  archive.put_int(prefix + "/num_updates", num_updates_);
+}
+
+template <class Scalar>
+void ActorCriticAgent<Scalar>::restore_state(const StateArchive& archive, const std::string& prefix) {
+  restore_network(archive, prefix + "/actor", actor_);
+  restore_network(archive, prefix + "/target_actor", target_actor_);
+  restore_optimizer(archive, prefix + "/optimizer/actor", actor_adam_);
+  for (std::size_t i = 0; i < critics_.size(); ++i) {
+    const std::string name = "critic_" + std::to_string(i);
+    restore_network(archive, prefix + "/" + name, critics_[i]);
+    restore_network(archive, prefix + "/target_" + name, target_critics_[i]);
+    restore_optimizer(archive, prefix + "/optimizer/" + name, critic_adams_[i]);
+  }
+  num_updates_ = archive.get_int(prefix + "/num_updates");
 }
 
 template <class Scalar>
@@ -501,7 +551,7 @@ std::vector<double> evaluate_actor(const Mlp<float>& actor, const Task& task, st
 }
 
 ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, std::uint64_t seed,
-                                  const ProgressFn& progress, Transfer* transfer) {
+                                  const ProgressFn& progress, Transfer* transfer, TrainControl* control) {
   check_config(c);
   ActorCriticRun run;
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
@@ -511,20 +561,22 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
     run.agent->load_weights(*transfer->initial_actor, transfer->initial_critics, transfer->initial_optimizers);
   ShapingPotential* const potential = transfer && transfer->potential ? &*transfer->potential : nullptr;
   if (potential) run.agent->enable_shaping(potential, transfer->shaping_scale, transfer->spec.terminal);
-  run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
-                                                         .obs_dim = env.obs_dim(),
-                                                         .action_kind = ActionKind::continuous,
-                                                         .action_dim = kActionDim,
-                                                         .potentials = potential != nullptr});
+  run.buffer = replay_buffer_for(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
+                                             .obs_dim = env.obs_dim(),
+                                             .action_kind = ActionKind::continuous,
+                                             .action_dim = kActionDim,
+                                             .potentials = potential != nullptr},
+                                  control);
   ActorCriticLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kActorCriticAgentDomain));
-  train_off_policy({.total_timesteps = c.total_timesteps,
+  run.stopped = !train_off_policy({.total_timesteps = c.total_timesteps,
                     .learning_starts = c.learning_starts,
                     .train_freq = c.train_freq,
                     .train_freq_in_episodes = c.train_freq_unit == "episode",
                     .gradient_steps = c.gradient_steps,
                     .batch_size = c.batch_size},
-                   learner, *run.buffer, rng, stream_key(seed, 0, kActorCriticEvalSeedDomain), log, run.curves);
+                   learner, *run.buffer, rng, stream_key(seed, 0, kActorCriticEvalSeedDomain), log, run.curves,
+                   control ? control->at_phase_end : PhaseHook{}, control ? control->resume : nullptr);
   return run;
 }
 

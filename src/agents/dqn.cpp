@@ -53,6 +53,9 @@ class PhasePotentials {
 
   // Steps staged so far.
   std::size_t steps() const { return slots_.size(); }
+  // Between phases (nothing staged), Phi(s) of each env's current observation is all the state.
+  std::span<float> current() { return carry_; }
+  std::span<const float> current() const { return carry_; }
 
   // Records one step: s' of every env (feature-major, next_obs[k * n + i]),
   // which envs reset and their new observations, and the buffer slot the
@@ -169,6 +172,20 @@ class DqnLearner {
     return evaluate_dqn(agent_.q_network(), env_.task(), c_.eval_episodes, seed);
   }
 
+  void save_state(StateArchive& archive) const {
+    agent_.save_state(archive, "learner");
+    archive.put_int("learner/n_calls", n_calls_);
+    archive.put("learner/exploration_rate", std::span<const double>(&exploration_rate_, 1));
+    if (potentials_) archive.put("learner/phi_current", std::span<const float>(potentials_->current()));
+  }
+
+  void restore_state(const StateArchive& archive) {
+    agent_.restore_state(archive, "learner");
+    n_calls_ = archive.get_int("learner/n_calls");
+    archive.get("learner/exploration_rate", std::span<double>(&exploration_rate_, 1));
+    if (potentials_) archive.get("learner/phi_current", std::span<float>(potentials_->current()));
+  }
+
  private:
   const DqnConfig& c_;
   DqnAgent& agent_;
@@ -282,6 +299,7 @@ double DqnAgent::train_step(const Minibatch& batch) {
   d_taken_.resize(1, b);
   const double loss = config_.loss == "huber" ? huber_loss(q_taken_, td_target_, d_taken_)
                                               : mse_loss(q_taken_, td_target_, d_taken_);
+  if (!std::isfinite(loss)) throw DivergedError("q_network", "TD loss is " + std::to_string(loss));
   d_output_.setZero(q_.output_size(), b);
   for (Eigen::Index j = 0; j < b; ++j) d_output_(batch.discrete_actions(j), j) = d_taken_(0, j);
   q_.backward(d_output_);
@@ -296,6 +314,18 @@ void DqnAgent::update_target() {
     target_.parameters() = q_.parameters();
   else
     target_.parameters() = tau * q_.parameters() + (1.0f - tau) * target_.parameters();
+}
+
+void DqnAgent::save_state(StateArchive& archive, const std::string& prefix) const {
+  save_network(archive, prefix + "/q_network", q_);
+  save_network(archive, prefix + "/target", target_);
+  save_optimizer(archive, prefix + "/optimizer", adam_);
+}
+
+void DqnAgent::restore_state(const StateArchive& archive, const std::string& prefix) {
+  restore_network(archive, prefix + "/q_network", q_);
+  restore_network(archive, prefix + "/target", target_);
+  restore_optimizer(archive, prefix + "/optimizer", adam_);
 }
 
 void DqnAgent::enable_shaping(double scale, TerminalPotential terminal) {
@@ -349,7 +379,7 @@ std::vector<double> evaluate_dqn(const Mlp<float>& q, const Task& task, std::int
 }
 
 DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const ProgressFn& progress,
-                 Transfer* transfer) {
+                 Transfer* transfer, TrainControl* control) {
   DqnRun run;
   TrainingLog log(run.curves, progress, c.total_timesteps, c.eval_freq);
   auto env = make_env(task, static_cast<std::size_t>(c.n_envs), seed);
@@ -364,17 +394,20 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
                                   algo_name(potential->source().info.algo) + " source");
     run.agent->enable_shaping(transfer->shaping_scale, transfer->spec.terminal);
   }
-  run.buffer = std::make_unique<ReplayBuffer>(ReplaySpec{
-      .capacity = static_cast<std::size_t>(c.buffer_size), .obs_dim = env.obs_dim(), .potentials = potential != nullptr});
+  run.buffer = replay_buffer_for(ReplaySpec{.capacity = static_cast<std::size_t>(c.buffer_size),
+                                             .obs_dim = env.obs_dim(),
+                                             .potentials = potential != nullptr},
+                                  control);
   DqnLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kDqnAgentDomain));
-  train_off_policy({.total_timesteps = c.total_timesteps,
+  run.stopped = !train_off_policy({.total_timesteps = c.total_timesteps,
                     .learning_starts = c.learning_starts,
                     .train_freq = c.train_freq,
                     .train_freq_in_episodes = false,
                     .gradient_steps = c.gradient_steps,
                     .batch_size = c.batch_size},
-                   learner, *run.buffer, rng, stream_key(seed, 0, kDqnEvalSeedDomain), log, run.curves);
+                   learner, *run.buffer, rng, stream_key(seed, 0, kDqnEvalSeedDomain), log, run.curves,
+                   control ? control->at_phase_end : PhaseHook{}, control ? control->resume : nullptr);
   return run;
 }
 

@@ -2,14 +2,18 @@
 //              [--method M --source SOURCE.h5 --z Z.h5] [--json FILE]
 // qshape eval run.h5 --episodes K [--json FILE]
 #include <algorithm>
+#include <array>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <optional>
+#include <sstream>
 
 #include "commands.hpp"
 #include "conventions.hpp"
+#include "exit_codes.hpp"
 #include "json.hpp"
 #include "qshape/agents/actor_critic.hpp"
 #include "qshape/agents/dqn.hpp"
@@ -17,6 +21,7 @@
 #include "qshape/experiment/progress.hpp"
 #include "qshape/experiment/resources.hpp"
 #include "qshape/io/run_file.hpp"
+#include "qshape/io/train_checkpoint.hpp"
 #include "qshape/core/settings.hpp"
 #include "qshape/envs/task.hpp"
 #include "qshape/core/text.hpp"
@@ -46,6 +51,8 @@ struct TrainOptions {
   bool save_replay = false;
   bool quiet = false;
   bool force = false;
+  std::int64_t checkpoint_every = 0;  // steps between checkpoints (0: only on a stop signal)
+  bool resume = false;
   std::string json;  // --json FILE ("-": stdout)
 };
 
@@ -194,6 +201,125 @@ void print_summary(const TrainOptions& o, const Task& task, const TrainCurves& c
   j.end_array().end_object().finish();
 }
 
+// The first of SIGINT, SIGTERM and SIGHUP that came while a run trained (0: none).
+volatile std::sig_atomic_t g_stop_signal = 0;
+extern "C" void request_stop(int signal_number) { g_stop_signal = signal_number; }
+
+// While alive, a stop signal asks the training loop to checkpoint and stop
+// at the end of its phase; a second one acts as it did before (SA_RESETHAND).
+class StopSignals {
+ public:
+  StopSignals() {
+    struct sigaction action {};
+    action.sa_handler = request_stop;
+    action.sa_flags = SA_RESETHAND;
+    sigemptyset(&action.sa_mask);
+    for (std::size_t k = 0; k < kSignals.size(); ++k) sigaction(kSignals[k], &action, &previous_[k]);
+  }
+  ~StopSignals() {
+    for (std::size_t k = 0; k < kSignals.size(); ++k) sigaction(kSignals[k], &previous_[k], nullptr);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+
+ private:
+  static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
+  std::array<struct sigaction, 3> previous_{};
+};
+
+const char* signal_name(int signal_number) {
+  switch (signal_number) {
+    case SIGINT: return "SIGINT";
+    case SIGTERM: return "SIGTERM";
+    case SIGHUP: return "SIGHUP";
+  }
+  return "a signal";
+}
+
+// A run's checkpoints: <out>.checkpoint.h5, written at the end of a training
+// phase every --checkpoint-every steps and when a stop signal came, read by
+// --resume, removed once the run file is written.
+class TrainCheckpoints {
+ public:
+  TrainCheckpoints(const TrainOptions& o, std::string identity)
+      : path_(o.out + ".checkpoint.h5"), identity_(std::move(identity)), every_(o.checkpoint_every), quiet_(o.quiet) {
+    std::error_code ignored;
+    const bool exists = std::filesystem::exists(path_, ignored);
+    if (o.resume) {
+      if (!exists) throw UsageError("--resume: there is no checkpoint " + path_ + " to resume from");
+      checkpoint_ = read_train_checkpoint(path_);
+      check_identity();
+      control_.resume = &checkpoint_.state;
+      control_.resume_buffer = std::move(checkpoint_.buffer);
+      next_ = checkpoint_.step + every_;
+      if (!quiet_)
+        std::fprintf(stderr, "qshape train: resuming from %s at step %lld\n", path_.c_str(),
+                     static_cast<long long>(checkpoint_.step));
+    } else if (exists && !o.force) {
+      throw UsageError(path_ + " holds the checkpoint of an interrupted run: add --resume to continue it, or --force "
+                               "to start over");
+    } else {
+      next_ = every_;
+    }
+    control_.at_phase_end = [this](std::int64_t step, const std::function<StateArchive()>& snapshot,
+                                   const ReplayBuffer& buffer) {
+      const int signal_number = g_stop_signal;
+      if (signal_number == 0 && (every_ == 0 || step < next_)) return true;
+      write_train_checkpoint(path_, identity_, step, snapshot(), buffer);
+      while (every_ > 0 && next_ <= step) next_ += every_;
+      stopped_at_ = step;
+      return signal_number == 0;
+    };
+  }
+
+  TrainControl& control() { return control_; }
+
+  // After the run file is written: the checkpoint has served.
+  void finished() const {
+    std::error_code ignored;
+    std::filesystem::remove(path_, ignored);
+  }
+
+  // A run a stop signal ended: says where its state is and exits 128 + the signal's number.
+  [[noreturn]] void stopped() const {
+    const int signal_number = g_stop_signal;
+    std::fprintf(stderr, "qshape train: stopped by %s at step %lld; its state is in %s: run the same command with "
+                         "--resume to continue\n",
+                 signal_name(signal_number), static_cast<long long>(stopped_at_), path_.c_str());
+    throw ExitCode{exit_code::interrupted(signal_number)};
+  }
+
+ private:
+  // The first line in which the checkpoint's run and this command differ.
+  void check_identity() const {
+    std::istringstream saved(checkpoint_.identity), now(identity_);
+    std::string a, b;
+    while (true) {
+      const bool more_a = static_cast<bool>(std::getline(saved, a)), more_b = static_cast<bool>(std::getline(now, b));
+      if (!more_a && !more_b) return;
+      if (a != b || more_a != more_b)
+        throw std::runtime_error("--resume: " + path_ + " is the checkpoint of another run: it has '" + a +
+                                 "' where this command has '" + b + "'");
+    }
+  }
+
+  std::string path_;
+  std::string identity_;
+  std::int64_t every_;
+  bool quiet_;
+  std::int64_t next_ = 0;
+  std::int64_t stopped_at_ = 0;
+  TrainCheckpoint checkpoint_;
+  TrainControl control_;
+};
+
+// What a checkpoint belongs to: everything that decides the run, one item a line.
+std::string run_identity(const TrainOptions& o, const Task& task, const Transfer& transfer,
+                         const std::string& config_toml) {
+  return "task " + task.name + "\nalgo " + o.algo + "\nmethod " + o.method + "\nseed " + std::to_string(o.seed) +
+         "\nsource " + transfer.source_hash + "\nz " + o.z + "\n" + config_toml;
+}
+
 // Progress lines or bar unless --quiet; `bar` lives as long as the training.
 ProgressFn progress_of(const TrainOptions& o, std::optional<TrainProgress>& bar) {
   if (o.quiet) return {};
@@ -218,11 +344,15 @@ void train_dqn_run(const TrainOptions& o, const Task& task) {
   print_start(o, task, config.total_timesteps);
   std::optional<TrainProgress> bar;
   bar.emplace(config.total_timesteps, planned_work(AlgoConfig(config), 1).updates);
-  const DqnRun run = train_dqn(config, task, o.seed, progress_of(o, bar), &transfer);
-  bar.reset();
   const RunInfo info = run_info(o, task, transfer, DqnConfig::schema().to_toml(config));
+  TrainCheckpoints checkpoints(o, run_identity(o, task, transfer, info.config_toml));
+  const StopSignals stop_signals;
+  const DqnRun run = train_dqn(config, task, o.seed, progress_of(o, bar), &transfer, &checkpoints.control());
+  bar.reset();
+  if (run.stopped) checkpoints.stopped();
   write_run_file(o.out, info, task, run.curves, {{"q_network", &run.agent->q_network()}},
                  o.save_replay ? run.buffer.get() : nullptr, {run.agent->optimizer().state()});
+  checkpoints.finished();
   print_summary(o, task, run.curves, json);
 }
 
@@ -237,9 +367,13 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
   print_start(o, task, config.total_timesteps);
   std::optional<TrainProgress> bar;
   bar.emplace(config.total_timesteps, planned_work(AlgoConfig(config), PendulumParams{}.time_limit).updates);
-  const ActorCriticRun run = train_actor_critic(config, task, o.seed, progress_of(o, bar), &transfer);
-  bar.reset();
   const RunInfo info = run_info(o, task, transfer, ActorCriticConfig::schema().to_toml(config));
+  TrainCheckpoints checkpoints(o, run_identity(o, task, transfer, info.config_toml));
+  const StopSignals stop_signals;
+  const ActorCriticRun run =
+      train_actor_critic(config, task, o.seed, progress_of(o, bar), &transfer, &checkpoints.control());
+  bar.reset();
+  if (run.stopped) checkpoints.stopped();
   std::vector<std::string> names{"actor"};
   for (std::size_t i = 0; i < run.agent->num_critics(); ++i) names.push_back("critic_" + std::to_string(i));
   std::vector<std::pair<std::string, const Mlp<float>*>> networks{{names[0], &run.agent->actor()}};
@@ -249,6 +383,7 @@ void train_actor_critic_run(const TrainOptions& o, const Task& task) {
     optimizers.push_back(run.agent->critic_optimizer(i).state());
   }
   write_run_file(o.out, info, task, run.curves, networks, o.save_replay ? run.buffer.get() : nullptr, optimizers);
+  checkpoints.finished();
   print_summary(o, task, run.curves, json);
 }
 
@@ -329,7 +464,12 @@ void add_train_command(CLI::App& app) {
   cmd->add_option("--set", o->overrides, "override one setting: key=value (repeatable)");
   cmd->add_flag("--save-replay", o->save_replay, "store the replay buffer in the run file");
   cmd->add_flag("--quiet", o->quiet, "print nothing but errors");
-  cmd->add_flag("--force", o->force, "replace an existing --out file");
+  cmd->add_flag("--force", o->force, "replace an existing --out file (or start over beside a checkpoint)");
+  cmd->add_option("--checkpoint-every", o->checkpoint_every,
+                  "save the run's state to OUT.checkpoint.h5 every N steps (it is also saved on SIGINT, SIGTERM "
+                  "and SIGHUP, which then stop the run)")
+      ->transform(integer_in(0, kInt64Max));
+  cmd->add_flag("--resume", o->resume, "continue the run from OUT.checkpoint.h5 (the same command otherwise)");
   cmd->add_option("--json", o->json, "also write the outcome as JSON to FILE ('-': stdout, in place of the summary "
                                      "line; schema: docs/cli.md)");
   cmd->callback([o] { run_train(*o); });

@@ -117,6 +117,7 @@ std::string status_name(RunOutcome::Status status) {
     case RunOutcome::Status::Pending: return "pending";
     case RunOutcome::Status::Complete: return "complete";
     case RunOutcome::Status::Failed: return "failed";
+    case RunOutcome::Status::Diverged: return "diverged";
     case RunOutcome::Status::Skipped: return "skipped";
   }
   return "unknown";
@@ -222,6 +223,9 @@ std::vector<RunOutcome> run_experiment(const GridConfig& grid, int jobs, const E
         run_target(grid, run, grid.runs[run.source_run], src, out);
       }
       out.status = RunOutcome::Status::Complete;
+    } catch (const DivergedError& e) {
+      out.status = RunOutcome::Status::Diverged;
+      out.message = e.what();
     } catch (const std::exception& e) {
       out.status = RunOutcome::Status::Failed;
       out.message = e.what();

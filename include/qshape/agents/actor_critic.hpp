@@ -23,6 +23,7 @@
 #include "qshape/core/algo.hpp"
 #include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
+#include "qshape/agents/off_policy.hpp"
 #include "qshape/agents/replay_buffer.hpp"
 #include "qshape/core/settings.hpp"
 #include "qshape/envs/task.hpp"
@@ -165,6 +166,9 @@ class ActorCriticAgent {
   const Adam<Scalar>& critic_optimizer(std::size_t i) const { return critic_adams_.at(i); }
   // The TD targets (1 x B) of the last train_step, shaping included.
   const Matrix& last_td_target() const { return target_; }
+  // Networks, their targets, optimisers and the update count, as entries prefix/...
+  void save_state(StateArchive& archive, const std::string& prefix) const;
+  void restore_state(const StateArchive& archive, const std::string& prefix);
   // Gradient steps taken (SB3's _n_updates).
   std::int64_t num_updates() const { return num_updates_; }
 
@@ -213,6 +217,7 @@ struct ActorCriticRun {
   std::unique_ptr<ActorCriticAgent<float>> agent;
   std::unique_ptr<ReplayBuffer> buffer;
   TrainCurves curves;
+  bool stopped = false;  // a TrainControl hook stopped it before total_timesteps
 };
 
 // Trains TD3 or DDPG (config.algo) on a continuous task; a pure function of
@@ -223,9 +228,11 @@ struct ActorCriticRun {
 // rescale, uniform over the task's torques); exploration noise is
 // added to the scaled action, as SB3 does, in both phases. Evaluates every
 // eval_freq steps and at the end with eval_episodes greedy episodes;
-// reports progress about once a second if `progress` is set.
+// reports progress about once a second if `progress` is set. `control` adds
+// checkpoints and resuming (off_policy.hpp).
 ActorCriticRun train_actor_critic(const ActorCriticConfig& config, const Task& task, std::uint64_t seed,
-                                  const ProgressFn& progress = {}, Transfer* transfer = nullptr);
+                                  const ProgressFn& progress = {}, Transfer* transfer = nullptr,
+                                  TrainControl* control = nullptr);
 
 // Raw returns of `episodes` episodes of the actor (greedy: no noise) on
 // `task`, run as one batch of `episodes` environments seeded with `seed`.

@@ -10,6 +10,7 @@
 
 #include "qshape/nn/adam.hpp"
 #include "qshape/nn/mlp.hpp"
+#include "qshape/agents/off_policy.hpp"
 #include "qshape/agents/replay_buffer.hpp"
 #include "qshape/core/settings.hpp"
 #include "qshape/envs/task.hpp"
@@ -68,7 +69,7 @@ class DqnAgent {
   void greedy_actions(const float* obs, std::size_t n, std::int32_t* actions);
   // One gradient step on a minibatch: Huber (or MSE) TD loss against
   // r + gamma * (1 - terminated) * max_a' Q_target(s', a'), gradient-norm
-  // clipping, Adam. Returns the loss.
+  // clipping, Adam. Returns the loss; throws DivergedError if it is not finite.
   double train_step(const Minibatch& batch);
   // target <- tau * online + (1 - tau) * target.
   void update_target();
@@ -85,6 +86,9 @@ class DqnAgent {
   const Mlp<float>& q_network() const { return q_; }
   const Mlp<float>& target_network() const { return target_; }
   const Adam<float>& optimizer() const { return adam_; }
+  // Online and target networks and the optimiser, as entries prefix/...
+  void save_state(StateArchive& archive, const std::string& prefix) const;
+  void restore_state(const StateArchive& archive, const std::string& prefix);
   // The TD targets (1 x B) of the last train_step, shaping included.
   const Eigen::MatrixXf& last_td_target() const { return td_target_; }
 
@@ -111,6 +115,7 @@ struct DqnRun {
   std::unique_ptr<DqnAgent> agent;
   std::unique_ptr<ReplayBuffer> buffer;
   TrainCurves curves;
+  bool stopped = false;  // a TrainControl hook stopped it before total_timesteps
 };
 
 // Trains DQN on a discrete task; a pure function of (config, task, seed,
@@ -119,9 +124,9 @@ struct DqnRun {
 // `progress` is set. `transfer` (null = scratch) supplies the direct
 // method's initial weights and the shaping potential (transfer.hpp); with
 // shaping, Phi(s) and Phi(s') are computed as transitions enter the buffer
-// and stored with them.
+// and stored with them. `control` adds checkpoints and resuming (off_policy.hpp).
 DqnRun train_dqn(const DqnConfig& config, const Task& task, std::uint64_t seed, const ProgressFn& progress = {},
-                 Transfer* transfer = nullptr);
+                 Transfer* transfer = nullptr, TrainControl* control = nullptr);
 
 // Raw returns of `episodes` greedy episodes of q on `task`, run as one batch
 // of `episodes` environments seeded with `seed`.

@@ -8,9 +8,14 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "qshape/core/env_columns.hpp"
+#include "qshape/core/state_archive.hpp"
+#include "qshape/nn/adam.hpp"
+#include "qshape/nn/mlp.hpp"
 
 namespace qshape {
 
@@ -75,6 +80,11 @@ class TrainingLog {
   // The end of the run: curves.steps and curves.wall_time, and a last report.
   void finish(std::int64_t num_timesteps);
 
+  // The curves so far and the schedules, as entries `prefix`/...; a restored
+  // log continues them, its clock from the saved run's elapsed time.
+  void save_state(StateArchive& archive, const std::string& prefix) const;
+  void restore_state(const StateArchive& archive, const std::string& prefix);
+
  private:
   void report(std::int64_t num_timesteps) const;
 
@@ -85,9 +95,53 @@ class TrainingLog {
   std::int64_t eval_freq_;
   std::int64_t next_eval_;
   Clock::time_point start_;
+  double elapsed_before_ = 0;  // seconds the run had taken before it was resumed
   double last_report_ = 0;
   std::deque<double> recent_;  // the last 100 training returns
 };
+
+// A run whose loss, weights or actions became non-finite: which network, and
+// at which step (-1 until the training loop adds it).
+class DivergedError : public std::runtime_error {
+ public:
+  DivergedError(std::string network, const std::string& what, std::int64_t step = -1)
+      : std::runtime_error("diverged" + (step >= 0 ? " at step " + std::to_string(step) : std::string()) + ": " +
+                           network + " " + what),
+        network_(std::move(network)), what_(what), step_(step) {}
+  DivergedError at_step(std::int64_t step) const { return {network_, what_, step}; }
+  const std::string& network() const { return network_; }
+  std::int64_t step() const { return step_; }
+
+ private:
+  std::string network_, what_;
+  std::int64_t step_;
+};
+
+// A network's parameters and an optimiser's moments and step count, as entries of a run's saved state.
+template <class Scalar>
+void save_network(StateArchive& archive, const std::string& name, const Mlp<Scalar>& net) {
+  archive.put(name, std::span<const Scalar>(net.parameters().data(), static_cast<std::size_t>(net.parameter_count())));
+}
+template <class Scalar>
+void restore_network(const StateArchive& archive, const std::string& name, Mlp<Scalar>& net) {
+  archive.get(name, std::span<Scalar>(net.parameters().data(), static_cast<std::size_t>(net.parameter_count())));
+}
+template <class Scalar>
+void save_optimizer(StateArchive& archive, const std::string& name, const Adam<Scalar>& adam) {
+  const auto n = static_cast<std::size_t>(adam.parameter_count());
+  archive.put(name + "/exp_avg", std::span<const Scalar>(adam.first_moment().data(), n));
+  archive.put(name + "/exp_avg_sq", std::span<const Scalar>(adam.second_moment().data(), n));
+  archive.put_int(name + "/step", adam.step_count());
+}
+template <class Scalar>
+void restore_optimizer(const StateArchive& archive, const std::string& name, Adam<Scalar>& adam) {
+  AdamState<Scalar> state{typename Adam<Scalar>::Vector(adam.parameter_count()),
+                          typename Adam<Scalar>::Vector(adam.parameter_count()), archive.get_int(name + "/step")};
+  const auto n = static_cast<std::size_t>(adam.parameter_count());
+  archive.get(name + "/exp_avg", std::span<Scalar>(state.first_moment.data(), n));
+  archive.get(name + "/exp_avg_sq", std::span<Scalar>(state.second_moment.data(), n));
+  adam.set_state(state);
+}
 
 // Mean, sample standard deviation, min and max of returns.
 struct ReturnStats {

@@ -7,9 +7,11 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <variant>
 #include <vector>
 
+#include "qshape/core/state_archive.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/envs/task.hpp"
@@ -38,6 +40,12 @@ class EnvBatch {
 
   // Observations, rewards and episode ends of the last step (or reset).
   const EnvColumns<float>& out() const;
+
+  // Every env's state, its episode so far and the last step's columns, as
+  // entries `prefix`/...; restore_state makes the batch continue exactly as
+  // the saved one would (same task, size and seed; throws otherwise).
+  void save_state(StateArchive& archive, const std::string& prefix) const;
+  void restore_state(const StateArchive& archive, const std::string& prefix);
 
  private:
   Task task_;

@@ -31,7 +31,7 @@ namespace qshape {
 
 // What one run of the grid produced.
 struct RunOutcome {
-  enum class Status { Pending, Complete, Failed, Skipped };
+  enum class Status { Pending, Complete, Failed, Diverged, Skipped };
   Status status = Status::Pending;
   std::string message;   // why it failed or was skipped
   std::string checkpoint_error;  // why its checkpoint could not be saved ("" if saved or none)
@@ -47,14 +47,14 @@ struct RunOutcome {
   std::optional<ZRollout> z_rollout;
 };
 
-// "pending", "complete", "failed" or "skipped".
+// "pending", "complete", "failed", "diverged" (non-finite losses, weights or actions) or "skipped".
 std::string status_name(RunOutcome::Status status);
 
 // A progress snapshot, reported after every finished run.
 struct ExperimentProgress {
   std::size_t done = 0;       // runs finished (any status)
   std::size_t total = 0;
-  std::size_t failed = 0;     // failed or skipped
+  std::size_t failed = 0;     // failed, diverged or skipped
   double elapsed_seconds = 0;
   const RunSpec* last = nullptr;       // the run that just finished
   const RunOutcome* last_outcome = nullptr;
