@@ -13,7 +13,7 @@ import qshape
 from helpers import assert_bits_equal
 
 TASKS = ["acrobot", "acrobot-restricted", "acrobot-expanded", "pendulum", "pendulum-restricted",
-         "pendulum-disjoint", "pendulum-restricted-rescale"]
+         "pendulum-disjoint", "pendulum-restricted-rescale", "pendulum-discrete"]
 
 
 def random_actions(env, steps, rng):

@@ -1,8 +1,8 @@
 // qshape_vec_trace TASK NUM_ENVS SEED PRECISION THREADS ACTIONS OUT
 //
 // The C++ side of python/tests/test_vec_env.py: builds the library's batch
-// for a built-in task as the trainers do (PendulumBatch / AcrobotBatch with
-// the task's action space), steps it with the actions of the file ACTIONS
+// for a built-in task as the trainers do (PendulumBatch, PendulumTableBatch
+// for a torque table, AcrobotBatch, with the task's action space), steps it with the actions of the file ACTIONS
 // (float64, steps x NUM_ENVS row-major: torques, or action indices) and
 // writes to OUT, raw and in the batch's precision, the starting obs column,
 // then per step the columns obs, reward, terminated (uint8), truncated
@@ -49,7 +49,10 @@ void trace(Batch batch, const std::vector<double>& actions, std::size_t n, std::
 template <class Real>
 void run(const qshape::Task& task, std::size_t n, std::uint64_t seed, const std::vector<double>& actions,
          std::ofstream& out) {
-  if (task.family == qshape::EnvFamily::Pendulum)
+  if (task.family == qshape::EnvFamily::Pendulum && task.action_space.is_discrete())
+    trace<qshape::PendulumTableBatch<Real>, std::int32_t>(qshape::PendulumTableBatch<Real>(n, seed, task.action_space),
+                                                          actions, n, out);
+  else if (task.family == qshape::EnvFamily::Pendulum)
     trace<qshape::PendulumBatch<Real>, Real>(qshape::PendulumBatch<Real>(n, seed, {}, task.action_space), actions, n,
                                              out);
   else

@@ -8,8 +8,9 @@ namespace qshape {
 
 namespace {
 
-std::variant<AcrobotBatch<float>, PendulumBatch<float>> family_batch(const Task& task, std::size_t n,
-                                                                     std::uint64_t seed) {
+std::variant<AcrobotBatch<float>, PendulumBatch<float>, PendulumTableBatch<float>> family_batch(const Task& task,
+                                                                                               std::size_t n,
+                                                                                               std::uint64_t seed) {
   if (task.family == EnvFamily::Acrobot) {
     if (!task.action_space.is_discrete())
       throw std::invalid_argument("task '" + task.name + "': acrobot takes a torque table, not " +
@@ -18,9 +19,8 @@ std::variant<AcrobotBatch<float>, PendulumBatch<float>> family_batch(const Task&
   }
   // A discrete Pendulum task commands table torques on the full Box; the
   // table's torques lie inside it (make_task).
-  const PendulumParams params;
-  const ActionSpace space = task.action_space.is_discrete() ? PendulumSpec::action_space(params) : task.action_space;
-  return PendulumBatch<float>(n, seed, params, space);
+  if (task.action_space.is_discrete()) return PendulumTableBatch<float>(n, seed, task.action_space);
+  return PendulumBatch<float>(n, seed, PendulumParams{}, task.action_space);
 }
 
 // f(name, column) for each column of a batch's state (B: a batch, const or not).
@@ -58,9 +58,7 @@ void EnvBatch::restore_state(const StateArchive& archive, const std::string& pre
 }
 
 EnvBatch::EnvBatch(const Task& task, std::size_t num_envs, std::uint64_t seed)
-    : task_(task), batch_(family_batch(task, num_envs, seed)) {
-  if (std::holds_alternative<PendulumBatch<float>>(batch_) && discrete()) table_torques_.resize(num_envs);
-}
+    : task_(task), batch_(family_batch(task, num_envs, seed)) {}
 
 std::size_t EnvBatch::size() const {
   return std::visit([](const auto& b) { return b.size(); }, batch_);
@@ -71,16 +69,7 @@ void EnvBatch::step(const std::int32_t* actions) {
     throw std::logic_error("task '" + task_.name + "' is continuous (" + task_.action_space.describe() +
                            "): step it with torques, not action indices");
   if (auto* acrobot = std::get_if<AcrobotBatch<float>>(&batch_)) return acrobot->step(actions);
-  const auto& torques = task_.action_space.torques();
-  const auto num_actions = static_cast<std::int32_t>(torques.size());
-  for (std::size_t i = 0; i < table_torques_.size(); ++i) {
-    if (actions[i] < 0 || actions[i] >= num_actions)
-      throw std::out_of_range(task_.family_name() + ": action " + std::to_string(actions[i]) + " of env " +
-                              std::to_string(i) + " is not in the action space " + task_.action_space.describe() +
-                              " (valid indices 0.." + std::to_string(num_actions - 1) + ")");
-    table_torques_[i] = static_cast<float>(torques[static_cast<std::size_t>(actions[i])]);
-  }
-  std::get<PendulumBatch<float>>(batch_).step(table_torques_.data());
+  std::get<PendulumTableBatch<float>>(batch_).step(actions);
 }
 
 void EnvBatch::step(const float* torques) {

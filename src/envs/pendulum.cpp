@@ -117,4 +117,29 @@ void PendulumBatch<Real>::step(const Real* actions) {
 template class PendulumBatch<float>;
 template class PendulumBatch<double>;
 
+template <class Real>
+PendulumTableBatch<Real>::PendulumTableBatch(std::size_t num_envs, std::uint64_t seed, ActionSpace table,
+                                             const PendulumParams& params)
+    : PendulumBatch<Real>(num_envs, seed, params), table_(std::move(table)), torques_(num_envs) {
+  if (!table_.is_discrete())
+    throw std::invalid_argument("pendulum: a torque table batch needs a torque table, got " + table_.describe());
+}
+
+template <class Real>
+void PendulumTableBatch<Real>::step(const std::int32_t* actions) {
+  const auto& torques = table_.torques();
+  const auto num_actions = static_cast<std::int32_t>(torques.size());
+  for (std::size_t i = 0; i < torques_.size(); ++i) {
+    if (actions[i] < 0 || actions[i] >= num_actions)
+      throw std::out_of_range("pendulum: action " + std::to_string(actions[i]) + " of env " + std::to_string(i) +
+                              " is not in the action space " + table_.describe() + " (valid indices 0.." +
+                              std::to_string(num_actions - 1) + ")");
+    torques_[i] = static_cast<Real>(torques[static_cast<std::size_t>(actions[i])]);
+  }
+  PendulumBatch<Real>::step(torques_.data());
+}
+
+template class PendulumTableBatch<float>;
+template class PendulumTableBatch<double>;
+
 }  // namespace qshape

@@ -104,6 +104,14 @@ struct PendulumFamily {
   static double state(const Batch& b, std::size_t k, std::size_t i) { return k == 0 ? b.th[i] : b.thdot[i]; }
 };
 
+// A torque table on the pendulum: action indices, as the C++ learners step it (envs/env_batch.hpp).
+template <class Real>
+struct PendulumTableFamily : PendulumFamily<Real> {
+  using Batch = PendulumTableBatch<Real>;
+  using Action = std::int32_t;
+  static Batch make(const Task& task, std::size_t n, std::uint64_t seed) { return Batch(n, seed, task.action_space); }
+};
+
 template <class Real>
 struct AcrobotFamily {
   using Batch = AcrobotBatch<Real>;
@@ -540,9 +548,10 @@ std::unique_ptr<VecEnv> make_vec(const std::string& task_name, std::int64_t num_
   const auto n = static_cast<std::size_t>(num_envs);
   const bool single = precision == "float";
   if (task.family == EnvFamily::Pendulum) {
-    if (task.action_space.is_discrete())
-      throw py::value_error("task '" + task.name + "' is a torque table on the pendulum, which make_vec does not "
-                            "step yet (qshape train and the C++ learners do); use a continuous pendulum task");
+    if (task.action_space.is_discrete()) {
+      if (single) return std::make_unique<VecEnvOf<PendulumTableFamily<float>>>(std::move(task), n, s, threads, copy);
+      return std::make_unique<VecEnvOf<PendulumTableFamily<double>>>(std::move(task), n, s, threads, copy);
+    }
     if (single) return std::make_unique<VecEnvOf<PendulumFamily<float>>>(std::move(task), n, s, threads, copy);
     return std::make_unique<VecEnvOf<PendulumFamily<double>>>(std::move(task), n, s, threads, copy);
   }

@@ -49,8 +49,7 @@ class EnvBatch {
 
  private:
   Task task_;
-  std::variant<AcrobotBatch<float>, PendulumBatch<float>> batch_;
-  std::vector<float> table_torques_;  // [n] a discrete Pendulum step's torques
+  std::variant<AcrobotBatch<float>, PendulumBatch<float>, PendulumTableBatch<float>> batch_;
 };
 
 }  // namespace qshape

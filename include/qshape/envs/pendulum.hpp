@@ -58,4 +58,25 @@ class PendulumBatch {
 extern template class PendulumBatch<float>;
 extern template class PendulumBatch<double>;
 
+// A batch of n Pendulums stepped with indices into a torque table (a discrete
+// task on the pendulum): index a commands torque table[a] on the full Box.
+template <class Real>
+class PendulumTableBatch : public PendulumBatch<Real> {
+ public:
+  // Throws std::invalid_argument unless `table` is a torque table.
+  PendulumTableBatch(std::size_t num_envs, std::uint64_t seed, ActionSpace table, const PendulumParams& params = {});
+  // One step with actions[i] the index of env i's torque. Throws
+  // std::out_of_range naming the env and the index if one is not an action
+  // (the batch is then unchanged).
+  void step(const std::int32_t* actions);
+  const ActionSpace& table() const { return table_; }
+
+ private:
+  ActionSpace table_;
+  Column<Real> torques_;  // [n] this step's torques
+};
+
+extern template class PendulumTableBatch<float>;
+extern template class PendulumTableBatch<double>;
+
 }  // namespace qshape
