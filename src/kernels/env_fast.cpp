@@ -201,11 +201,16 @@ inline Accel acrobot_accel(const AcrobotCoefs& k, float a, float s1, float c1, f
 // unchanged, and for pi < |x| < 3 pi (one turn, the usual case) the result is
 // x - 2 pi or x + 2 pi exactly as the loop computes it.
 inline float wrap_angle(float x) {
-  const float turns = (x > kPi) | (x < -kPi) ? std::rint(x * kInvTwoPi) : 0.0f;
+  // Bitwise selects of values computed in every lane: GCC turns a ternary
+  // around arithmetic into a branch, which it vectorises only with AVX-512's
+  // masks (under -ftrapping-math), and the loop then runs scalar on AVX2.
+  using fast::detail::select_bits;
+  const auto lanes = [](bool condition) { return 0u - static_cast<std::uint32_t>(condition); };
+  const float turns = select_bits(lanes((x > kPi) | (x < -kPi)), std::rint(x * kInvTwoPi), 0.0f);
   const float y = mul_add(-turns, kTwoPi, x);
   // The rounded turn count can be one short next to an odd multiple of pi.
-  const float y1 = y > kPi ? y - kTwoPi : y;
-  return y1 < -kPi ? y1 + kTwoPi : y1;
+  const float y1 = select_bits(lanes(y > kPi), y - kTwoPi, y);
+  return select_bits(lanes(y1 < -kPi), y1 + kTwoPi, y1);
 }
 
 // RK4's weighted sum k1 + 2 k2 + 2 k3 + k4 of one component.
