@@ -266,14 +266,14 @@ TEST_F(TrainResume, AMismatchedOrDamagedCheckpointIsRefused) {
   ASSERT_TRUE(train_dqn(c, task, 1, {}, nullptr, &first).stopped);
   TrainCheckpoint checkpoint = read_train_checkpoint(stop.file);
   TrainControl other_seed{.at_phase_end = {}, .resume = &checkpoint.state, .resume_buffer = nullptr};
-  expect_error<std::runtime_error>([&] { train_dqn(c, task, 2, {}, nullptr, &other_seed); }, {"another seed"});
+  expect_error<std::runtime_error>([&] { train_dqn(c, task, 2, {}, nullptr, &other_seed); }, {"does not resume this run", "another seed"});
 
   DqnConfig bigger = c;
   bigger.buffer_size = 1000;
   TrainCheckpoint again = read_train_checkpoint(stop.file);
   TrainControl other_buffer{.at_phase_end = {}, .resume = &again.state, .resume_buffer = std::move(again.buffer)};
   expect_error<std::runtime_error>([&] { train_dqn(bigger, task, 1, {}, nullptr, &other_buffer); },
-                                   {"replay buffer does not fit"});
+                                   {"the saved run: its replay buffer does not fit"});
 
   const auto size = fs::file_size(stop.file);
   fs::resize_file(stop.file, size / 2);

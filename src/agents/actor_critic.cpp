@@ -569,14 +569,14 @@ ActorCriticRun train_actor_critic(const ActorCriticConfig& c, const Task& task, 
                                   control);
   ActorCriticLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kActorCriticAgentDomain));
-  run.stopped = !train_off_policy({.total_timesteps = c.total_timesteps,
-                    .learning_starts = c.learning_starts,
-                    .train_freq = c.train_freq,
-                    .train_freq_in_episodes = c.train_freq_unit == "episode",
-                    .gradient_steps = c.gradient_steps,
-                    .batch_size = c.batch_size},
-                   learner, *run.buffer, rng, stream_key(seed, 0, kActorCriticEvalSeedDomain), log, run.curves,
-                   control ? control->at_phase_end : PhaseHook{}, control ? control->resume : nullptr);
+  const OffPolicySchedule schedule{.total_timesteps = c.total_timesteps,
+                                   .learning_starts = c.learning_starts,
+                                   .train_freq = c.train_freq,
+                                   .train_freq_in_episodes = c.train_freq_unit == "episode",
+                                   .gradient_steps = c.gradient_steps,
+                                   .batch_size = c.batch_size};
+  run.stopped = !train_off_policy(schedule, learner, *run.buffer, rng, stream_key(seed, 0, kActorCriticEvalSeedDomain),
+                                  log, run.curves, control);
   return run;
 }
 

@@ -400,14 +400,14 @@ DqnRun train_dqn(const DqnConfig& c, const Task& task, std::uint64_t seed, const
                                   control);
   DqnLearner learner(c, *run.agent, env, potential);
   RandomStream rng(stream_key(seed, 0, kDqnAgentDomain));
-  run.stopped = !train_off_policy({.total_timesteps = c.total_timesteps,
-                    .learning_starts = c.learning_starts,
-                    .train_freq = c.train_freq,
-                    .train_freq_in_episodes = false,
-                    .gradient_steps = c.gradient_steps,
-                    .batch_size = c.batch_size},
-                   learner, *run.buffer, rng, stream_key(seed, 0, kDqnEvalSeedDomain), log, run.curves,
-                   control ? control->at_phase_end : PhaseHook{}, control ? control->resume : nullptr);
+  const OffPolicySchedule schedule{.total_timesteps = c.total_timesteps,
+                                   .learning_starts = c.learning_starts,
+                                   .train_freq = c.train_freq,
+                                   .train_freq_in_episodes = false,
+                                   .gradient_steps = c.gradient_steps,
+                                   .batch_size = c.batch_size};
+  run.stopped = !train_off_policy(schedule, learner, *run.buffer, rng, stream_key(seed, 0, kDqnEvalSeedDomain), log,
+                                  run.curves, control);
   return run;
 }
 

@@ -251,6 +251,7 @@ class TrainCheckpoints {
       check_identity();
       control_.resume = &checkpoint_.state;
       control_.resume_buffer = std::move(checkpoint_.buffer);
+      control_.resume_from = path_;
       next_ = checkpoint_.step + every_;
       if (!quiet_)
         std::fprintf(stderr, "qshape train: resuming from %s at step %lld\n", path_.c_str(),

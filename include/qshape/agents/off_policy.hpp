@@ -11,6 +11,8 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <stdexcept>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -42,8 +44,8 @@ struct OffPolicySchedule {
 // Learners throw DivergedError (training.hpp) for non-finite losses or actions.
 template <class L>
 concept OffPolicyLearner =
-    requires(L& learner, StateArchive& archive, const std::vector<float>& obs, bool random_phase, RandomStream& rng, ReplayBuffer& buffer,
-             std::int64_t num_timesteps, const Minibatch& minibatch, std::uint64_t seed) {
+    requires(L& learner, StateArchive& archive, const std::vector<float>& obs, bool random_phase, RandomStream& rng,
+             ReplayBuffer& buffer, std::int64_t num_timesteps, const Minibatch& minibatch, std::uint64_t seed) {
       { learner.env() } -> std::same_as<EnvBatch&>;
       learner.act(obs, random_phase, rng);
       learner.store(buffer, obs, obs);
@@ -67,14 +69,15 @@ struct TrainControl {
   PhaseHook at_phase_end;
   const StateArchive* resume = nullptr;         // a snapshot this run's PhaseHook was given
   std::unique_ptr<ReplayBuffer> resume_buffer;  // the replay buffer saved with it
+  std::string resume_from = "the saved run";   // where they came from, for messages
 };
 
 // A new replay buffer of `spec`, or the one `control` resumes with (which must be of `spec`).
 inline std::unique_ptr<ReplayBuffer> replay_buffer_for(const ReplaySpec& spec, TrainControl* control) {
   if (!control || !control->resume_buffer) return std::make_unique<ReplayBuffer>(spec);
   if (control->resume_buffer->spec() != spec)
-    throw std::runtime_error("the saved replay buffer does not fit this run (capacity, observations, actions, "
-                             "potentials)");
+    throw std::runtime_error(control->resume_from + ": its replay buffer does not fit this run (capacity, "
+                             "observations, actions, potentials)");
   return std::move(control->resume_buffer);
 }
 
@@ -87,18 +90,25 @@ inline std::unique_ptr<ReplayBuffer> replay_buffer_for(const ReplaySpec& spec, T
 template <OffPolicyLearner L>
 bool train_off_policy(const OffPolicySchedule& s, L& learner, ReplayBuffer& buffer, RandomStream& rng,
                       std::uint64_t eval_seed_base, TrainingLog& log, TrainCurves& curves,
-                      const PhaseHook& at_phase_end = {}, const StateArchive* resume = nullptr) {
+                      const TrainControl* control = nullptr) {
+  const PhaseHook no_hook;
+  const PhaseHook& at_phase_end = control ? control->at_phase_end : no_hook;
+  const StateArchive* resume = control ? control->resume : nullptr;
   EnvBatch& env = learner.env();
   const std::size_t n = env.size();
   std::int64_t num_timesteps = 0;
   if (resume) {
-    if (static_cast<std::uint64_t>(resume->get_int("loop/rng_key")) != rng.key())
-      throw std::runtime_error("the saved run was trained from another seed");
-    num_timesteps = resume->get_int("loop/num_timesteps");
-    rng = RandomStream(rng.key(), static_cast<std::uint64_t>(resume->get_int("loop/rng_counter")));
-    env.restore_state(*resume, "env");
-    log.restore_state(*resume, "log");
-    learner.restore_state(*resume);
+    try {
+      if (static_cast<std::uint64_t>(resume->get_int("loop/rng_key")) != rng.key())
+        throw std::runtime_error("it was trained from another seed");
+      num_timesteps = resume->get_int("loop/num_timesteps");
+      rng = RandomStream(rng.key(), static_cast<std::uint64_t>(resume->get_int("loop/rng_counter")));
+      env.restore_state(*resume, "env");
+      log.restore_state(*resume, "log");
+      learner.restore_state(*resume);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(control->resume_from + " does not resume this run: " + e.what());
+    }
   }
   const auto snapshot = [&] {
     StateArchive archive;

@@ -3,8 +3,8 @@
 // (io/train_checkpoint.hpp stores it in HDF5).
 #pragma once
 
-#include <cstdint>
 #include <algorithm>
+#include <cstdint>
 #include <map>
 #include <optional>
 #include <span>
