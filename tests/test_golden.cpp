@@ -111,6 +111,37 @@ TEST(GoldenCsv, MalformedFilesNameTheProblem) {
   expect_read_error(std::string(kHeader) + "0,0,0,nan,inf,0.1,0.8,0.4,0.1,nan,0,0\n", ":2: state values must be finite");
 }
 
+const char* kAcrobotHeader =
+    "seed,episode,t,action,torque,theta1,theta2,dtheta1,dtheta2,obs0,obs1,obs2,obs3,obs4,obs5,reward,terminated,"
+    "truncated\n";
+
+// An Acrobot row: state (theta1, theta2, dtheta1, dtheta2), the other values plausible.
+std::string acrobot_row(int t, const std::string& action, const std::string& state) {
+  return "0,0," + std::to_string(t) + "," + action + ",0," + state + ",1,0,1,0,0,0," + (t == 0 ? "nan" : "-1") +
+         ",0,0\n";
+}
+
+// What the replay could not survive: Acrobot's angle wrap loops 2 pi at a
+// time (a state far outside its space hangs it), and an action index is
+// converted to an int32 and looked up in the torque table.
+TEST(GoldenCsv, AcrobotStatesAndActionsOutsideTheirSpacesAreRefused) {
+  const std::string row0 = acrobot_row(0, "nan", "0.01,-0.02,0.03,-0.04");
+  expect_read_error(std::string(kAcrobotHeader) + acrobot_row(0, "nan", "0.01,-0.02,0.03,-52440.1"),
+                    ":2: column 'dtheta2': -52440.1 is outside Acrobot's state space [-9 pi, 9 pi]");
+  expect_read_error(std::string(kAcrobotHeader) + row0 + acrobot_row(1, "0", "3.2,-0.02,0.03,-0.04"),
+                    ":3: column 'theta1': 3.2 is outside Acrobot's state space [-pi, pi]");
+  expect_read_error(std::string(kAcrobotHeader) + row0 + acrobot_row(1, "0", "0.01,-0.02,12.6,-0.04"),
+                    ":3: column 'dtheta1': 12.6 is outside Acrobot's state space [-4 pi, 4 pi]");
+  for (const std::string action : {"3", "3e10", "-1", "0.5"})
+    expect_read_error(std::string(kAcrobotHeader) + row0 + acrobot_row(1, action, "0.01,-0.02,0.03,-0.04"),
+                      ":3: Acrobot action must be an action index 0..2, found " + action);
+  // The bounds themselves are in the space.
+  const std::string path = write_temp(
+      "edge.csv", std::string(kAcrobotHeader) + row0 +
+                      acrobot_row(1, "2", "3.141592653589793,-3.141592653589793,12.566370614359172,-28.274333882308138"));
+  EXPECT_EQ(read_golden_csv(path).episodes.at(0).rows.size(), 2u);
+}
+
 TEST(GoldenCsv, MissingFile) {
   EXPECT_THROW(read_golden_csv("/nonexistent/golden.csv"), std::runtime_error);
 }

@@ -760,6 +760,7 @@ TEST_F(Robustness, EveryFuzzFindingFailsCleanly) {
                     kTrain + " --method direct --source @ --out o.h5"}},
       {"z_file", {"potential --model src.h5 --z @ --task acrobot-restricted --grid 5 --out o.h5"}},
       {"results_file", {"report @"}},
+      {"golden_csv", {"verify-golden @", "verify-golden @ --precision float"}},
   };
   const fs::path findings = fs::path(QSHAPE_TOOLS_DIR).parent_path() / "tests/fuzz/findings";
   int inputs = 0, tried = 0, clean = 0;

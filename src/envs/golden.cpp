@@ -4,6 +4,7 @@
 #include <charconv>
 #include <cmath>
 #include <fstream>
+#include <numbers>
 #include <sstream>
 #include <stdexcept>
 
@@ -19,6 +20,8 @@ const std::vector<std::string> kPendulumHeader = {"seed", "episode", "t",   "act
 const std::vector<std::string> kAcrobotHeader = {
     "seed", "episode", "t",    "action", "torque", "theta1", "theta2", "dtheta1",    "dtheta2",
     "obs0", "obs1",    "obs2", "obs3",   "obs4",   "obs5",   "reward", "terminated", "truncated"};
+
+const char* const kAcrobotBoundNames[] = {"pi", "pi", "4 pi", "9 pi"};
 
 std::vector<std::string> split_csv_line(const std::string& line) {
   std::vector<std::string> fields;
@@ -84,6 +87,8 @@ GoldenFile read_golden_csv(const std::string& path) {
   const std::size_t state_dim = acrobot ? 4 : 2;
   const std::size_t obs_dim = acrobot ? 6 : 3;
   const std::size_t first_state = acrobot ? 5 : 4;
+  const AcrobotParams acrobot_params;  // the replay's (Acrobot-v1)
+  const std::size_t acrobot_actions = AcrobotSpec::action_space().num_actions();
 
   std::size_t line_number = 1;
   while (std::getline(in, line)) {
@@ -124,10 +129,23 @@ GoldenFile read_golden_csv(const std::string& path) {
     }
     for (double x : row.state)
       if (!std::isfinite(x)) fail(path, line_number, "state values must be finite");
+    // Acrobot's state space, which every recorded state lies in: the angles
+    // wrapped into [-pi, pi], the velocities clamped. The replay steps from
+    // these states, and its angle wrap (Gymnasium's while loops) would run
+    // for hours from a huge one.
+    if (acrobot)
+      for (std::size_t k = 0; k < state_dim; ++k) {
+        const double bound = k < 2 ? std::numbers::pi : k == 2 ? acrobot_params.max_vel_1 : acrobot_params.max_vel_2;
+        if (!(std::abs(row.state[k]) <= bound))
+          fail(path, line_number, "column '" + header[first_state + k] + "': " + fields[first_state + k] +
+                                      " is outside Acrobot's state space [-" + kAcrobotBoundNames[k] + ", " +
+                                      kAcrobotBoundNames[k] + "]");
+      }
     if (row.t > 0) {
       if (!std::isfinite(row.action)) fail(path, line_number, "action must be a number for t >= 1");
-      if (acrobot && (row.action < 0 || row.action != std::floor(row.action)))
-        fail(path, line_number, "Acrobot action must be a non-negative integer index");
+      if (acrobot && !(row.action >= 0 && row.action < double(acrobot_actions) && row.action == std::floor(row.action)))
+        fail(path, line_number, "Acrobot action must be an action index 0.." + std::to_string(acrobot_actions - 1) +
+                                    ", found " + fields[3]);
     }
     file.episodes.back().rows.push_back(std::move(row));
   }

@@ -36,7 +36,10 @@ struct GoldenFile {
 // Parses a golden CSV. The environment is detected from the header. Throws
 // std::runtime_error naming the file, line and problem for an unreadable
 // file, an unknown header, a wrong field count, a number that does not parse,
-// a non-0/1 flag, or a t that does not count up from 0 within an episode.
+// a non-0/1 flag, a t that does not count up from 0 within an episode, a
+// non-finite state, an Acrobot state outside Acrobot's state space (angles in
+// [-pi, pi], velocities within 4 pi and 9 pi), or an Acrobot action that is
+// not an index of its action space.
 GoldenFile read_golden_csv(const std::string& path);
 
 enum class GoldenPrecision { Double, Float };
