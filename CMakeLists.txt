@@ -86,6 +86,14 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTI
 # stays out: GCC 12's false AVX-512 -Wmaybe-uninitialized warnings come back,
 # as the pragmas of qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
+# Not in a fuzzing build: it has neither CLI11 nor GoogleTest to precompile,
+# and clang's precompiled header holds the build directory's paths, so that
+# ccache (which hashes the header's bytes) would miss on every file using it
+# in any other clone or build directory; without it, a fresh clone's fuzzing
+# build comes from the cache.
+if(QSHAPE_FUZZ)
+  set(CMAKE_DISABLE_PRECOMPILE_HEADERS ON)
+endif()
 
 # Provenance (include/qshape/core/build_info.hpp): the version, the commit
 # the build was configured at ("-dirty" if tracked files differed from it;
