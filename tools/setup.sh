@@ -2,6 +2,7 @@
 # Installs what qshape needs from Debian's archive (only what is missing, so it
 # is safe to run twice), then configures and builds into BUILD_DIR.
 #   tools/setup.sh [BUILD_DIR] [extra cmake arguments...]
+# QSHAPE_BUILD_TARGETS (space-separated) builds only those targets.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build_dir=${1:-build}
@@ -26,4 +27,6 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 cmake -S . -B "$build_dir" "$@" >/dev/null
-cmake --build "$build_dir" -j "$(nproc)"
+targets=()
+for target in ${QSHAPE_BUILD_TARGETS:-}; do targets+=(--target "$target"); done
+cmake --build "$build_dir" -j "$(nproc)" "${targets[@]}"
