@@ -47,7 +47,8 @@ Transfer random_shaping(Algo algo, const std::string& source_task, const Task& t
   if (actor) nets.push_back(&*actor);
   nets.push_back(&embedding_net);
   SourceModel source =
-      SourceModel::from_networks("random " + algo_name(algo) + " source", identity_of(source_task, algo), task_by_name(source_task), nets);
+      SourceModel::from_networks("random " + algo_name(algo) + " source", identity_of(source_task, algo),
+                                 task_by_name(source_task), nets);
   ZSet z;
   z.embeddings.resize(source.embedding_dim(), kZSize);
   for (Eigen::Index i = 0; i < z.embeddings.size(); ++i) z.embeddings.data()[i] = static_cast<float>(rng.next_unit());

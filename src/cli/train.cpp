@@ -158,7 +158,13 @@ Transfer prepare_transfer(const TrainOptions& o, const Task& task, const TargetL
 }
 
 RunInfo run_info(const TrainOptions& o, const Task& task, const Transfer& transfer, std::string config_toml) {
-  return {task.name, algo_by_name(o.algo), o.method, o.seed, std::move(config_toml), transfer.source_model, transfer.source_hash,
+  return {task.name,
+          algo_by_name(o.algo),
+          o.method,
+          o.seed,
+          std::move(config_toml),
+          transfer.source_model,
+          transfer.source_hash,
           parse_method(o.method).uses_shaping() ? o.z : std::string()};
 }
 
@@ -242,7 +248,7 @@ const char* signal_name(int signal_number) {
 class TrainCheckpoints {
  public:
   TrainCheckpoints(const TrainOptions& o, std::string identity)
-      : path_(o.out + ".checkpoint.h5"), identity_(std::move(identity)), every_(o.checkpoint_every), quiet_(o.quiet) {
+      : path_(o.out + ".checkpoint.h5"), identity_(std::move(identity)), every_(o.checkpoint_every) {
     std::error_code ignored;
     const bool exists = std::filesystem::exists(path_, ignored);
     if (o.resume) {
@@ -253,7 +259,7 @@ class TrainCheckpoints {
       control_.resume_buffer = std::move(checkpoint_.buffer);
       control_.resume_from = path_;
       next_ = checkpoint_.step + every_;
-      if (!quiet_)
+      if (!o.quiet)
         std::fprintf(stderr, "qshape train: resuming from %s at step %lld\n", path_.c_str(),
                      static_cast<long long>(checkpoint_.step));
     } else if (exists && !o.force) {
@@ -307,7 +313,6 @@ class TrainCheckpoints {
   std::string path_;
   std::string identity_;
   std::int64_t every_;
-  bool quiet_;
   std::int64_t next_ = 0;
   std::int64_t stopped_at_ = 0;
   TrainCheckpoint checkpoint_;

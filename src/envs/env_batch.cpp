@@ -40,7 +40,8 @@ void for_each_column(B& b, F&& f) {
 }  // namespace
 
 void EnvBatch::save_state(StateArchive& archive, const std::string& prefix) const {
-  archive.put_int(prefix + "/seed", static_cast<std::int64_t>(std::visit([](const auto& b) { return b.seed(); }, batch_)));
+  const std::uint64_t seed = std::visit([](const auto& b) { return b.seed(); }, batch_);
+  archive.put_int(prefix + "/seed", static_cast<std::int64_t>(seed));
   const auto put = [&](const char* name, const auto& column) {
     archive.put(prefix + "/" + name, std::span(column.data(), column.size()));
   };

@@ -169,7 +169,8 @@ MinariDataset write_minari_dataset(const std::string& z_file, const fs::path& ro
   if (!spec.empty()) json += ", \"env_spec\": " + json_quote(spec);
   json += ", \"author\": " + string_list(options.author) + ", \"author_email\": " + string_list(options.author_email) +
           ", \"code_permalink\": " + json_quote(options.code_permalink) +
-          ", \"algorithm_name\": " + json_quote("qshape sample-z: " + r.policy + " policy of a " + algo_name(r.algo) + " source") +
+          ", \"algorithm_name\": " +
+          json_quote("qshape sample-z: " + r.policy + " policy of a " + algo_name(r.algo) + " source") +
           ", \"qshape_z_file\": " + json_quote(z_file) + ", \"qshape_model_hash\": " + json_quote(file.z.model_hash);
   for (const auto& [name, value] : build_info_fields()) json += ", " + json_quote(name) + ": " + json_quote(value);
   write_text_atomically(data / "metadata.json", json + "}\n");

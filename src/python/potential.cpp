@@ -144,9 +144,9 @@ void bind_potential(py::module_& m) {
       .def_property_readonly("seed", [](const Potential& p) { return p.seed(); })
       .def_property_readonly("model_hash", [](const Potential& p) { return p.potential().source().model_hash; })
       .def("__repr__", [](const Potential& p) {
-        return "qshape.Potential(source='" + p.potential().source().path + "' (" + algo_name(p.potential().source().info.algo) +
-               " on " + p.potential().source().task.name + "), target_task='" + p.target().name + "', kind='" +
-               potential_name(p.kind()) + "')";
+        return "qshape.Potential(source='" + p.potential().source().path + "' (" +
+               algo_name(p.potential().source().info.algo) + " on " + p.potential().source().task.name +
+               "), target_task='" + p.target().name + "', kind='" + potential_name(p.kind()) + "')";
       });
 }
 

@@ -19,8 +19,8 @@ Transfer make_transfer(const std::string& method, const TargetLearner& learner, 
   transfer.source_hash = source->model_hash;
   const bool discrete = algo_traits(learner.algo).discrete;
   if (discrete != algo_traits(source->info.algo).discrete)
-    throw std::invalid_argument("the target learns with " + algo_name(learner.algo) + ", the source model " + source->path +
-                                " was trained with " + algo_name(source->info.algo));
+    throw std::invalid_argument("the target learns with " + algo_name(learner.algo) + ", the source model " +
+                                source->path + " was trained with " + algo_name(source->info.algo));
   if (target.family != source->task.family)
     throw std::invalid_argument("target task '" + target.name + "' is " + target.family_name() +
                                 ", the source model " + source->path + " was trained on '" + source->task.name +

@@ -88,7 +88,8 @@ SourcePolicy SourcePolicy::parse(const std::string& text, Algo algo) {
   const bool discrete = algo_traits(algo).discrete;
   const std::string accepted = discrete ? "greedy or epsilon:<eps in [0, 1]>" : "greedy or gaussian:<std >= 0>";
   const auto fail = [&](const std::string& why) -> SourcePolicy {
-    throw std::invalid_argument("policy '" + text + "' " + why + " (" + algo_name(algo) + " sources accept " + accepted + ")");
+    throw std::invalid_argument("policy '" + text + "' " + why + " (" + algo_name(algo) + " sources accept " +
+                                accepted + ")");
   };
   if (text == "greedy") return {Kind::Greedy, 0};
   const auto colon = text.find(':');
@@ -182,8 +183,8 @@ ZSet sample_z(const SourceModel& source, std::int64_t episodes, std::uint64_t se
   } else {
     // Actor-critic: y = tanh(actor(s)) (+ Gaussian noise, clipped to [-1, 1]), torque = map(y).
     if (task.action_space.is_discrete())
-      throw std::invalid_argument("sample_z: " + algo_name(r.algo) + " source " + source.path + " on task '" + task.name +
-                                  "' needs a continuous task");
+      throw std::invalid_argument("sample_z: " + algo_name(r.algo) + " source " + source.path + " on task '" +
+                                  task.name + "' needs a continuous task");
     const Mlp<float>& actor = *source.actor;
     if (actor.input_size() != r.obs_dim || actor.output_size() != 1)
       throw std::invalid_argument("sample_z: " + source.path + ": the actor " + std::to_string(actor.input_size()) +

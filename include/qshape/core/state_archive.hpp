@@ -17,7 +17,9 @@ namespace qshape {
 
 class StateArchive {
  public:
-  void put(const std::string& name, std::span<const float> values) { floats_[name].assign(values.begin(), values.end()); }
+  void put(const std::string& name, std::span<const float> values) {
+    floats_[name].assign(values.begin(), values.end());
+  }
   void put(const std::string& name, std::span<const double> values) {
     doubles_[name].assign(values.begin(), values.end());
   }
