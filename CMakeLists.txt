@@ -30,6 +30,9 @@ find_package(tomlplusplus 3 REQUIRED)
 if(QSHAPE_MPI)
   find_package(MPI REQUIRED COMPONENTS C)
 endif()
+# Google Highway: explicit SIMD compiled for several targets, the best of
+# which each call runs (dynamic dispatch), for the environment steps.
+find_package(hwy 1.0 REQUIRED)
 
 # Flags shared by every target of ours, set per target (never globally).
 set(QSHAPE_COMPILE_OPTIONS -Wall -Wextra -Wpedantic)
@@ -76,6 +79,20 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
   COMPILE_OPTIONS "-ffp-contract=off;-fno-builtin"
   # A precompiled header must be built with the same options as its users.
   SKIP_PRECOMPILE_HEADERS ON)
+# The Highway kernels (docs/kernels.md, "Kernel targets") are compiled for
+# the architecture's baseline, so that every build, -march=native too,
+# carries all of Highway's targets and picks one at run time; they fuse
+# exactly the multiply-adds they spell (hn::MulAdd), the same in every lane.
+# foreach_target.h includes the file again through its own folder.
+set(QSHAPE_HIGHWAY_SOURCES ${PROJECT_SOURCE_DIR}/src/kernels/env_fast.cpp ${PROJECT_SOURCE_DIR}/src/kernels/fma_peak.cpp)
+set(QSHAPE_HIGHWAY_OPTIONS -ffp-contract=off)
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$")
+  list(APPEND QSHAPE_HIGHWAY_OPTIONS -march=x86-64)
+endif()
+set_source_files_properties(${QSHAPE_HIGHWAY_SOURCES} PROPERTIES
+  COMPILE_OPTIONS "${QSHAPE_HIGHWAY_OPTIONS}"
+  INCLUDE_DIRECTORIES ${PROJECT_SOURCE_DIR}/src/kernels
+  SKIP_PRECOMPILE_HEADERS ON)
 # The build tree, so that a program run from it finds the source tree's data/ (src/core/data_dir.cpp).
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTIES
   COMPILE_DEFINITIONS "QSHAPE_SOURCE_DIR=\"${PROJECT_SOURCE_DIR}\";QSHAPE_BINARY_DIR=\"${PROJECT_BINARY_DIR}\""
@@ -95,10 +112,10 @@ if(QSHAPE_FUZZ)
   set(CMAKE_DISABLE_PRECOMPILE_HEADERS ON)
 endif()
 
-# Provenance (include/qshape/core/build_info.hpp): the version, the commit
+# Provenance (include/qshape/kernels/build_info.hpp): the version, the commit
 # the build was configured at ("-dirty" if tracked files differed from it;
 # the configuration is redone when HEAD, its branch or the index changes),
-# the compiler and the library's flags, given to src/core/build_info.cpp alone.
+# the compiler and the library's flags, given to src/kernels/build_info.cpp alone.
 set(QSHAPE_BUILD_GIT_COMMIT unknown)
 execute_process(COMMAND git -C ${PROJECT_SOURCE_DIR} rev-parse --short=12 HEAD
                 OUTPUT_VARIABLE git_commit OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET RESULT_VARIABLE git_failed)
@@ -122,7 +139,7 @@ endif()
 string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type)
 string(JOIN " " QSHAPE_BUILD_FLAGS ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${build_type}} ${QSHAPE_COMPILE_OPTIONS})
 string(STRIP "${CMAKE_BUILD_TYPE}: ${QSHAPE_BUILD_FLAGS}" QSHAPE_BUILD_FLAGS)
-set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/build_info.cpp PROPERTIES
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/kernels/build_info.cpp PROPERTIES
   COMPILE_DEFINITIONS "QSHAPE_BUILD_VERSION=\"${PROJECT_VERSION}\";QSHAPE_BUILD_GIT_COMMIT=\"${QSHAPE_BUILD_GIT_COMMIT}\";QSHAPE_BUILD_COMPILER=\"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\";QSHAPE_BUILD_FLAGS=\"${QSHAPE_BUILD_FLAGS}\""
   SKIP_PRECOMPILE_HEADERS ON)
 
@@ -137,7 +154,11 @@ target_include_directories(qshape
 target_compile_options(qshape INTERFACE $<$<BOOL:${QSHAPE_NATIVE}>:-march=native>)
 target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
-  PRIVATE $<BUILD_INTERFACE:qshape_flags>)
+  PRIVATE $<BUILD_INTERFACE:qshape_flags> hwy::hwy)
+# Highway's AVX3_DL target (Ice Lake, Zen 4 and later: AVX-512 with VNNI,
+# VBMI2, ...) besides SSE4, AVX2 and AVX3; SSSE3 machines run the baseline.
+# Public, so that the tests enumerate the same targets as the kernels.
+target_compile_definitions(qshape PUBLIC HWY_WANT_AVX3_DL=1 HWY_DISABLED_TARGETS=HWY_SSSE3)
 target_precompile_headers(qshape PRIVATE ${QSHAPE_PCH_HEADERS})
 # One training run is single-threaded and deterministic; parallelism comes
 # from running many runs at once. Without this, Eigen would split its GEMMs

@@ -12,7 +12,7 @@ file(GLOB QSHAPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test
 foreach(source ${QSHAPE_TEST_SOURCES})
   get_filename_component(name ${source} NAME_WE)
   add_executable(${name} ${source})
-  target_link_libraries(${name} PRIVATE qshape::io GTest::gtest_main qshape_flags)
+  target_link_libraries(${name} PRIVATE qshape::io GTest::gtest_main qshape_flags hwy::hwy)
   target_compile_definitions(${name} PRIVATE
     QSHAPE_CLI_PATH="$<TARGET_FILE:qshape_cli>"
     QSHAPE_TOOLS_DIR="${PROJECT_SOURCE_DIR}/tools"

@@ -1,8 +1,9 @@
-// The fast float path (include/qshape/kernels/fast_math.hpp, src/kernels/env_fast.cpp) against
-// its references: fast sin/cos against double libm, the fast step kernels
-// against the float reference twin and the double reference on single steps,
-// episode statistics under a random policy, and the batch step's
-// independence from the thread count and the batch size.
+// The fast float path (src/kernels/env_fast.cpp) against its references, at
+// every Highway target the CPU supports: fast sin/cos against double libm,
+// the fast step kernels against the float reference twin and the double
+// reference on single steps, episode statistics under a random policy, the
+// batch step's independence from the thread count and the batch size, and
+// the targets against each other.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -19,10 +20,10 @@
 #include <vector>
 
 #include "qshape/kernels/env_kernels.hpp"
-#include "qshape/kernels/fast_math.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/core/rng.hpp"
+#include "kernel_targets.hpp"
 
 namespace qshape {
 namespace {
@@ -59,20 +60,16 @@ struct UlpMax {
   float sin_at = 0, cos_at = 0;
 };
 
-// Largest error, in ulps of the exact value (double libm), of fast::sincos
-// over xs, evaluated in a vectorised loop as the kernels call it.
+// Largest error, in ulps of the exact value (double libm), of the kernels'
+// sin/cos over xs at the current target.
+// 2 ulp; 2.5 on a target without fused multiply-adds (SSE4), whose float
+// reduction rounds r up to four times (docs/kernels.md).
+double ulp_bound(std::int64_t target) { return test::target_has_fma(target) ? 2.0 : 2.5; }
+
 UlpMax max_ulp_error(const std::vector<float>& xs) {
   const std::size_t n = xs.size();
   std::vector<float> s(n), c(n);
-  const float* x = xs.data();
-  float* so = s.data();
-  float* co = c.data();
-#pragma omp simd
-  for (std::size_t i = 0; i < n; ++i) {
-    const fast::SinCos sc = fast::sincos(x[i]);
-    so[i] = sc.sin;
-    co[i] = sc.cos;
-  }
+  kernels::sincos_fast(xs.data(), s.data(), c.data(), n);
   UlpMax m;
   for (std::size_t i = 0; i < n; ++i) {
     const double want_s = std::sin(static_cast<double>(xs[i])), want_c = std::cos(static_cast<double>(xs[i]));
@@ -83,7 +80,7 @@ UlpMax max_ulp_error(const std::vector<float>& xs) {
   return m;
 }
 
-TEST(FastMath, SinCosWithinTwoUlpOnADenseSweep) {
+TEST(FastMath, SinCosWithinTheirUlpBoundOnADenseSweep) {
   // 2^22 evenly spaced points of [-1000, 1000], plus the floats nearest every
   // multiple of pi/2 there and four neighbours each side: where |r| of the
   // range reduction is smallest and its error would show.
@@ -96,12 +93,14 @@ TEST(FastMath, SinCosWithinTwoUlpOnADenseSweep) {
     for (int d = 0; d < 4; ++d) x = std::nextafter(x, -2000.0f);
     for (int d = 0; d < 9; ++d, x = std::nextafter(x, 2000.0f)) xs.push_back(x);
   }
-  const UlpMax m = max_ulp_error(xs);
-  EXPECT_LE(m.sin, 2.0) << "sin at x = " << m.sin_at;
-  EXPECT_LE(m.cos, 2.0) << "cos at x = " << m.cos_at;
+  test::for_each_kernel_target([&](std::int64_t target) {
+    const UlpMax m = max_ulp_error(xs);
+    EXPECT_LE(m.sin, ulp_bound(target)) << "sin at x = " << m.sin_at;
+    EXPECT_LE(m.cos, ulp_bound(target)) << "cos at x = " << m.cos_at;
+  });
 }
 
-TEST(FastMath, SinCosWithinTwoUlpOnRandomValues) {
+TEST(FastMath, SinCosWithinTheirUlpBoundOnRandomValues) {
   // 2^20 uniform values of [-1000, 1000] and 2^20 of log-uniform magnitude in
   // [1e-8, 1000] with a random sign (small arguments test relative accuracy).
   RandomStream rng(stream_key(1, 0, 100));
@@ -111,52 +110,52 @@ TEST(FastMath, SinCosWithinTwoUlpOnRandomValues) {
     const double magnitude = std::exp(rng.next_uniform(std::log(1e-8), std::log(1000.0)));
     xs.push_back(static_cast<float>(rng.next_unit() < 0.5 ? -magnitude : magnitude));
   }
-  const UlpMax m = max_ulp_error(xs);
-  EXPECT_LE(m.sin, 2.0) << "sin at x = " << m.sin_at;
-  EXPECT_LE(m.cos, 2.0) << "cos at x = " << m.cos_at;
+  test::for_each_kernel_target([&](std::int64_t target) {
+    const UlpMax m = max_ulp_error(xs);
+    EXPECT_LE(m.sin, ulp_bound(target)) << "sin at x = " << m.sin_at;
+    EXPECT_LE(m.cos, ulp_bound(target)) << "cos at x = " << m.cos_at;
+  });
 }
 
 TEST(FastMath, SignedZerosAndNonFiniteValues) {
-  EXPECT_EQ(std::bit_cast<std::uint32_t>(fast::sin(0.0f)), std::bit_cast<std::uint32_t>(0.0f));
-  EXPECT_EQ(std::bit_cast<std::uint32_t>(fast::sin(-0.0f)), std::bit_cast<std::uint32_t>(-0.0f));
-  EXPECT_EQ(fast::cos(0.0f), 1.0f);
-  EXPECT_EQ(fast::cos(-0.0f), 1.0f);
-  for (float x : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(),
-                  -std::numeric_limits<float>::infinity()}) {
-    EXPECT_TRUE(std::isnan(fast::sin(x))) << x;
-    EXPECT_TRUE(std::isnan(fast::cos(x))) << x;
-  }
+  test::for_each_kernel_target([](std::int64_t) {
+    const std::vector<float> xs{0.0f, -0.0f, std::numeric_limits<float>::quiet_NaN(),
+                                std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()};
+    std::vector<float> s(xs.size()), c(xs.size());
+    kernels::sincos_fast(xs.data(), s.data(), c.data(), xs.size());
+    EXPECT_EQ(std::bit_cast<std::uint32_t>(s[0]), std::bit_cast<std::uint32_t>(0.0f));
+    EXPECT_EQ(std::bit_cast<std::uint32_t>(s[1]), std::bit_cast<std::uint32_t>(-0.0f));
+    EXPECT_EQ(c[0], 1.0f);
+    EXPECT_EQ(c[1], 1.0f);
+    for (std::size_t i = 2; i < xs.size(); ++i) {
+      EXPECT_TRUE(std::isnan(s[i])) << xs[i];
+      EXPECT_TRUE(std::isnan(c[i])) << xs[i];
+    }
+  });
 }
 
-// One call outside any vectorised loop: the scalar code path.
-[[gnu::noinline]] fast::SinCos sincos_scalar(float x) { return fast::sincos(x); }
-
-TEST(FastMath, EveryLoopTailGivesTheScalarResult) {
-  // Lengths 0..67 from two start offsets cover the vector body, the epilogue
-  // and the alignment peel; lanes must equal the scalar call bit for bit, and
+TEST(FastMath, EveryLoopTailGivesTheOneLaneResult) {
+  // Lengths 0..67 from two start offsets cover the full vectors and the lane
+  // by lane tail; lanes must equal a call on that one value bit for bit, and
   // nothing past the end may be written.
   constexpr float kGuard = 12345.0f;
-  RandomStream rng(stream_key(2, 0, 100));
-  for (std::size_t offset : {0, 1})
-    for (std::size_t len = 0; len <= 67; ++len) {
-      std::vector<float> x(offset + len), s(offset + len + 8, kGuard), c(offset + len + 8, kGuard);
-      for (float& v : x) v = static_cast<float>(rng.next_uniform(-100, 100));
-      const float* xp = x.data() + offset;
-      float* sp = s.data() + offset;
-      float* cp = c.data() + offset;
-#pragma omp simd
-      for (std::size_t i = 0; i < len; ++i) {
-        const fast::SinCos sc = fast::sincos(xp[i]);
-        sp[i] = sc.sin;
-        cp[i] = sc.cos;
+  test::for_each_kernel_target([&](std::int64_t) {
+    RandomStream rng(stream_key(2, 0, 100));
+    for (std::size_t offset : {0, 1})
+      for (std::size_t len = 0; len <= 67; ++len) {
+        std::vector<float> x(offset + len), s(offset + len + 8, kGuard), c(offset + len + 8, kGuard);
+        for (float& v : x) v = static_cast<float>(rng.next_uniform(-100, 100));
+        kernels::sincos_fast(x.data() + offset, s.data() + offset, c.data() + offset, len);
+        for (std::size_t i = offset; i < offset + len; ++i) {
+          float want_s, want_c;
+          kernels::sincos_fast(&x[i], &want_s, &want_c, 1);
+          ASSERT_EQ(std::bit_cast<std::uint32_t>(s[i]), std::bit_cast<std::uint32_t>(want_s)) << len << " " << i;
+          ASSERT_EQ(std::bit_cast<std::uint32_t>(c[i]), std::bit_cast<std::uint32_t>(want_c)) << len << " " << i;
+        }
+        for (std::size_t i = offset + len; i < offset + len + 8; ++i)
+          ASSERT_TRUE(s[i] == kGuard && c[i] == kGuard) << len;
       }
-      for (std::size_t i = 0; i < len; ++i) {
-        const fast::SinCos want = sincos_scalar(xp[i]);
-        ASSERT_EQ(std::bit_cast<std::uint32_t>(sp[i]), std::bit_cast<std::uint32_t>(want.sin)) << len << " " << i;
-        ASSERT_EQ(std::bit_cast<std::uint32_t>(cp[i]), std::bit_cast<std::uint32_t>(want.cos)) << len << " " << i;
-      }
-      for (std::size_t i = len; i < len + 8; ++i) ASSERT_TRUE(sp[i] == kGuard && cp[i] == kGuard) << len;
-    }
+  });
 }
 
 // ------------------------------------------------------- single-step kernels
@@ -261,22 +260,26 @@ void check_pendulum_step(PendulumTrio& b, const PendulumCase& c, Worst& vs_twin,
 }
 
 TEST(EnvFast, PendulumMatchesBothReferencesOnAMillionRandomStates) {
-  PendulumTrio trio(kRound);
-  Worst vs_twin, vs_double;
-  for (std::size_t r = 0; r * kRound < kSingleSteps; ++r)
-    check_pendulum_step(trio, random_pendulum_case(kRound, stream_key(3, r, 100)), vs_twin, vs_double);
-  EXPECT_LE(vs_twin.ratio, 1.0) << vs_twin.where;
-  EXPECT_LE(vs_double.ratio, 1.0) << vs_double.where;
+  test::for_each_kernel_target([&](std::int64_t) {
+    PendulumTrio trio(kRound);
+    Worst vs_twin, vs_double;
+    for (std::size_t r = 0; r * kRound < kSingleSteps; ++r)
+      check_pendulum_step(trio, random_pendulum_case(kRound, stream_key(3, r, 100)), vs_twin, vs_double);
+    EXPECT_LE(vs_twin.ratio, 1.0) << vs_twin.where;
+    EXPECT_LE(vs_double.ratio, 1.0) << vs_double.where;
+  });
 }
 
 TEST(EnvFast, PendulumMatchesTheTwinAtEveryTailLength) {
-  for (std::size_t n : {1, 15, 16, 17, 63, 64, 65, 1000}) {
-    PendulumTrio trio(n);
-    Worst vs_twin, vs_double;
-    check_pendulum_step(trio, random_pendulum_case(n, stream_key(4, n, 100)), vs_twin, vs_double);
-    EXPECT_LE(vs_twin.ratio, 1.0) << "n = " << n << ": " << vs_twin.where;
-    EXPECT_LE(vs_double.ratio, 1.0) << "n = " << n << ": " << vs_double.where;
-  }
+  test::for_each_kernel_target([&](std::int64_t) {
+    for (std::size_t n : {1, 15, 16, 17, 63, 64, 65, 1000}) {
+      PendulumTrio trio(n);
+      Worst vs_twin, vs_double;
+      check_pendulum_step(trio, random_pendulum_case(n, stream_key(4, n, 100)), vs_twin, vs_double);
+      EXPECT_LE(vs_twin.ratio, 1.0) << "n = " << n << ": " << vs_twin.where;
+      EXPECT_LE(vs_double.ratio, 1.0) << "n = " << n << ": " << vs_double.where;
+    }
+  });
 }
 
 // Acrobot tolerances. Float rounding errors inside one RK4 step are
@@ -469,36 +472,40 @@ void expect_within_tolerance(const AcrobotRun& run, const AcrobotComparison& cmp
 }
 
 TEST(EnvFast, AcrobotMatchesBothReferencesOnAMillionRandomStepsWithEveryAction) {
-  const AcrobotParams p;
-  const std::size_t states_per_round = kRound / 3;
-  AcrobotQuad quad(3 * states_per_round);
-  AcrobotRun run;
-  for (std::size_t r = 0; 3 * r * states_per_round < kSingleSteps; ++r)
-    run_acrobot_step(quad, random_acrobot_case(states_per_round, p.max_vel_1, p.max_vel_2, stream_key(5, r, 100)),
-                     stream_key(5, r, 101), run);
-  expect_within_tolerance(run, run.vs_twin, "vs twin");
-  expect_within_tolerance(run, run.vs_double, "vs double");
-  EXPECT_GT(run.terminations, run.steps / 100);  // the goal test was exercised
+  test::for_each_kernel_target([&](std::int64_t) {
+    const AcrobotParams p;
+    const std::size_t states_per_round = kRound / 3;
+    AcrobotQuad quad(3 * states_per_round);
+    AcrobotRun run;
+    for (std::size_t r = 0; 3 * r * states_per_round < kSingleSteps; ++r)
+      run_acrobot_step(quad, random_acrobot_case(states_per_round, p.max_vel_1, p.max_vel_2, stream_key(5, r, 100)),
+                       stream_key(5, r, 101), run);
+    expect_within_tolerance(run, run.vs_twin, "vs twin");
+    expect_within_tolerance(run, run.vs_double, "vs double");
+    EXPECT_GT(run.terminations, run.steps / 100);  // the goal test was exercised
+  });
 }
 
 TEST(EnvFast, AcrobotMatchesTheTwinAtEveryTailLength) {
-  // Every batch size around the vector width, at speeds below 2 rad/s
-  // (speed band 0, sensitivity below kRestSensitivity): lane coverage, not
-  // accuracy, is the point here.
-  for (std::size_t n : {1, 15, 16, 17, 63, 64, 65, 1000}) {
-    AcrobotCase c = random_acrobot_case((n + 2) / 3, 1.0, 1.0, stream_key(6, n, 100));
-    for (auto* column : {&c.theta1, &c.theta2, &c.dtheta1, &c.dtheta2}) column->resize(n);
-    c.action.resize(n);
-    AcrobotQuad quad(n);
-    AcrobotRun run;
-    run_acrobot_step(quad, c, stream_key(6, n, 101), run);
-    const double tolerance = 4 * kRestSensitivity + floor_tolerance(0);
-    EXPECT_LE(run.vs_twin.error.angle[0], tolerance) << "n = " << n;
-    EXPECT_LE(run.vs_twin.error.velocity[0], tolerance) << "n = " << n;
-    EXPECT_LE(run.vs_double.error.angle[0], tolerance) << "n = " << n;
-    EXPECT_LE(run.vs_double.error.velocity[0], tolerance) << "n = " << n;
-    EXPECT_TRUE(run.vs_twin.flags.empty()) << "n = " << n;
-  }
+  test::for_each_kernel_target([&](std::int64_t) {
+    // Every batch size around the vector width, at speeds below 2 rad/s
+    // (speed band 0, sensitivity below kRestSensitivity): lane coverage, not
+    // accuracy, is the point here.
+    for (std::size_t n : {1, 15, 16, 17, 63, 64, 65, 1000}) {
+      AcrobotCase c = random_acrobot_case((n + 2) / 3, 1.0, 1.0, stream_key(6, n, 100));
+      for (auto* column : {&c.theta1, &c.theta2, &c.dtheta1, &c.dtheta2}) column->resize(n);
+      c.action.resize(n);
+      AcrobotQuad quad(n);
+      AcrobotRun run;
+      run_acrobot_step(quad, c, stream_key(6, n, 101), run);
+      const double tolerance = 4 * kRestSensitivity + floor_tolerance(0);
+      EXPECT_LE(run.vs_twin.error.angle[0], tolerance) << "n = " << n;
+      EXPECT_LE(run.vs_twin.error.velocity[0], tolerance) << "n = " << n;
+      EXPECT_LE(run.vs_double.error.angle[0], tolerance) << "n = " << n;
+      EXPECT_LE(run.vs_double.error.velocity[0], tolerance) << "n = " << n;
+      EXPECT_TRUE(run.vs_twin.flags.empty()) << "n = " << n;
+    }
+  });
 }
 
 // ---------------------------------------------------- episode statistics
@@ -674,22 +681,56 @@ using ActionOf =
                        std::conditional_t<std::is_same_v<Batch, PendulumBatch<double>>, double, std::int32_t>>;
 
 TYPED_TEST(EnvSplit, OneAndTwoThreadsGiveBitIdenticalColumns) {
-  constexpr std::size_t n = 20000;  // large enough for two chunks
-  const auto one = with_threads(1, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
-  const auto two = with_threads(2, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
-  for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(one[i], two[i]) << "env " << i;
-  std::size_t finished = 0;
-  for (const auto& r : one) finished += r[r.size() - 2] > 0;  // final_length: the env finished an episode
-  EXPECT_EQ(finished, n);
+  test::for_each_kernel_target([&](std::int64_t) {
+    constexpr std::size_t n = 20000;  // large enough for two chunks
+    const auto one = with_threads(1, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
+    const auto two = with_threads(2, [] { return run_staggered<TypeParam, ActionOf<TypeParam>>(n, n, 8); });
+    for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(one[i], two[i]) << "env " << i;
+    std::size_t finished = 0;
+    for (const auto& r : one) finished += r[r.size() - 2] > 0;  // final_length: the env finished an episode
+    EXPECT_EQ(finished, n);
+  });
 }
 
 TYPED_TEST(EnvSplit, AnEnvDoesNotDependOnTheBatchSize) {
-  constexpr std::size_t m = 37;
-  const auto small = run_staggered<TypeParam, ActionOf<TypeParam>>(m, m, 8);
-  for (std::size_t n : {std::size_t{1000}, std::size_t{20000}}) {
-    const auto large = run_staggered<TypeParam, ActionOf<TypeParam>>(n, m, 8);
-    for (std::size_t i = 0; i < m; ++i) ASSERT_EQ(small[i], large[i]) << "env " << i << " of " << n;
+  test::for_each_kernel_target([&](std::int64_t) {
+    constexpr std::size_t m = 37;
+    const auto small = run_staggered<TypeParam, ActionOf<TypeParam>>(m, m, 8);
+    for (std::size_t n : {std::size_t{1000}, std::size_t{20000}}) {
+      const auto large = run_staggered<TypeParam, ActionOf<TypeParam>>(n, m, 8);
+      for (std::size_t i = 0; i < m; ++i) ASSERT_EQ(small[i], large[i]) << "env " << i << " of " << n;
+    }
+  });
+}
+
+// The targets with fused multiply-adds run the same operations in the same
+// order, so they step bit for bit alike; a target without them (SSE4) rounds
+// differently and stays within the Pendulum tolerances of the best target.
+TEST(EnvFast, TargetsWithFusedMultiplyAddsStepBitForBitAlike) {
+  const std::vector<std::int64_t> targets = test::kernel_test_targets();
+  hwy::SetSupportedTargetsForTest(targets.front());
+  const auto pendulum = run_staggered<PendulumBatch<float>, float>(1000, 1000, 8);
+  const auto acrobot = run_staggered<AcrobotBatch<float>, std::int32_t>(1000, 1000, 8);
+  const PendulumCase c = random_pendulum_case(kRound, stream_key(7, 0, 100));
+  PendulumTrio best(kRound);
+  set_pendulum_states(best.fast, c);
+  best.fast.step(c.torque.data());
+  for (const std::int64_t target : targets) {
+    hwy::SetSupportedTargetsForTest(target);
+    SCOPED_TRACE(std::string("Highway target ") + hwy::TargetName(target));
+    if (test::target_has_fma(target)) {
+      EXPECT_EQ((run_staggered<PendulumBatch<float>, float>(1000, 1000, 8)), pendulum);
+      EXPECT_EQ((run_staggered<AcrobotBatch<float>, std::int32_t>(1000, 1000, 8)), acrobot);
+    } else {
+      PendulumTrio other(kRound);
+      set_pendulum_states(other.fast, c);
+      other.fast.step(c.torque.data());
+      Worst worst;
+      compare_pendulum(other.fast, best.fast, c, worst);
+      EXPECT_LE(worst.ratio, 2.0) << worst.where;  // both within 1 of the exact step
+    }
   }
+  hwy::SetSupportedTargetsForTest(0);
 }
 
 }  // namespace

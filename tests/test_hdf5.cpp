@@ -1,7 +1,8 @@
 // Tests of the HDF5 layer (src/io/hdf5_io.cpp).
 #include "qshape/io/hdf5_io.hpp"
 #include "test_support.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
+#include "qshape/kernels/env_kernels.hpp"
 #include "qshape/core/eigen.hpp"
 
 #include <gtest/gtest.h>
@@ -224,7 +225,8 @@ TEST_F(Hdf5Test, EveryFileRecordsTheBuildAndListsItsAttributes) {
   EXPECT_EQ(root.attr_type("qshape_version"), (std::pair<std::string, std::size_t>{"string", 1}));
   const BuildInfo& build = build_info();
   EXPECT_EQ(build.version.rfind("0.", 0), 0u) << build.version;
-  EXPECT_TRUE(build.kernel_target.ends_with(QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels"))
+  const std::string dense = QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels";
+  EXPECT_TRUE(build.kernel_target.ends_with(dense + "; env steps Highway " + kernels::env_kernel_target()))
       << build.kernel_target;
   EXPECT_EQ(build_info_json().front(), '{');
   EXPECT_NE(build_info_json().find("\"qshape_git_commit\": \"" + build.git_commit + "\""), std::string::npos);

@@ -9,7 +9,7 @@ build_dir=${1:-build}
 shift || true
 
 packages=(g++ cmake make pkg-config libeigen3-dev libhdf5-dev libcli11-dev libtomlplusplus-dev
-          libgtest-dev libgmock-dev libbenchmark-dev libmpich-dev mpich ccache
+          libgtest-dev libgmock-dev libbenchmark-dev libhwy-dev libmpich-dev mpich ccache
           python3 python3-h5py python3-numpy python3-matplotlib
           python3-dev pybind11-dev python3-pybind11 python3-pytest python3-pandas)
 # A fuzzing build (-DQSHAPE_FUZZ=ON, tools/fuzz.sh) needs clang, libFuzzer's runtime and clang's OpenMP.

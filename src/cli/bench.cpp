@@ -1,4 +1,4 @@
-// qshape bench nn|envs|potential|train [--json FILE]; the JSON records the build (core/build_info.hpp)
+// qshape bench nn|envs|potential|train [--json FILE]; the JSON records the build (kernels/build_info.hpp)
 #include <cstdio>
 #include <fstream>
 #include <stdexcept>
@@ -11,7 +11,9 @@
 #include "qshape/bench/potential_benchmark.hpp"
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/bench/train_bench.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
+#include "qshape/kernels/env_kernels.hpp"
+#include "qshape/kernels/fma_peak.hpp"
 
 namespace qshape::cli {
 
@@ -27,28 +29,41 @@ std::ofstream open_json(const std::string& path) {
 void run_bench_nn(const std::string& json) {
   std::ofstream out;
   if (!json.empty()) out = open_json(json);
-  std::fprintf(stderr, "bench nn: timing a large GEMM and DQN, TD3, DDPG updates (single thread, thread CPU time)...\n");
+  std::fprintf(stderr, "bench nn: timing the FMA peak, a large GEMM and DQN, TD3, DDPG updates (single thread, "
+                       "thread CPU time)...\n");
+  const auto peaks = kernels::fma_peak_per_target();
   const auto results = run_nn_bench();
   const double gemm = results.front().gflops;
-  std::printf("%-52s %14s %10s %12s\n", "case", "us/update", "GFLOP/s", "of GEMM");
+  // The machine's limit: the best target's peak (the first).
+  const double peak = peaks.empty() ? kernels::fma_peak_gflops() : peaks.front().second;
+  std::printf("kernels: %s\nFMA peak (one thread, register-only loop), GFLOP/s:", build_info().kernel_target.c_str());
+  for (const auto& [name, gflops] : peaks) std::printf(" %s %.1f", name.c_str(), gflops);
+  std::printf("\n%-52s %14s %10s %9s %9s\n", "case", "us/update", "GFLOP/s", "of peak", "of GEMM");
   for (const auto& r : results)
-    std::printf("%-52s %14.1f %10.1f %11.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
-                100.0 * r.gflops / gemm);
+    std::printf("%-52s %14.1f %10.1f %8.0f%% %8.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
+                100.0 * r.gflops / peak, 100.0 * r.gflops / gemm);
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"nn\",\n  \"build\": " << build_info_json() << ",\n  \"results\": [\n";
+    out << "{\n  \"benchmark\": \"nn\",\n  \"build\": " << build_info_json() << ",\n  \"fma_peak_gflops\": " << peak
+        << ",\n  \"fma_peak_per_target\": {";
+    for (std::size_t i = 0; i < peaks.size(); ++i)
+      out << (i ? ", " : "") << "\"" << peaks[i].first << "\": " << peaks[i].second;
+    out << "},\n  \"results\": [\n";
     for (std::size_t i = 0; i < results.size(); ++i) {
       const auto& r = results[i];
       out << "    {\"name\": \"" << r.name << "\", \"microseconds_per_update\": " << r.microseconds_per_update
-          << ", \"gflops\": " << r.gflops << ", \"gemm_gflops\": " << r.gemm_gflops << "}"
-          << (i + 1 < results.size() ? "," : "") << "\n";
+          << ", \"gflops\": " << r.gflops << ", \"gemm_gflops\": " << r.gemm_gflops
+          << ", \"share_of_fma_peak\": " << r.gflops / peak << "}" << (i + 1 < results.size() ? "," : "") << "\n";
     }
     out << "  ]\n}\n";
   }
 }
 
-void run_bench_envs(const std::string& json, int repetitions) {
+void run_bench_envs(const std::string& json, int repetitions, const std::string& kernel_target) {
+  if (!kernel_target.empty()) kernels::hold_env_kernel_target(kernel_target);
   std::ofstream out;
   if (!json.empty()) out = open_json(json);
+  const std::string target = kernels::env_kernel_target();
+  std::fprintf(stderr, "bench envs: float steps on Highway target %s\n", target.c_str());
   const double memcpy_gbs = bench::memcpy_gb_per_second();
   std::vector<bench::EnvBenchResult> results;
   bench::EnvBenchOptions options;
@@ -61,8 +76,8 @@ void run_bench_envs(const std::string& json, int repetitions) {
   }
   bench::print_env_bench_table(std::cout, results, memcpy_gbs);
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"envs\",\n  \"build\": " << build_info_json()
-        << ",\n  \"memcpy_gb_per_second\": " << memcpy_gbs << ",\n  \"results\": [\n";
+    out << "{\n  \"benchmark\": \"envs\",\n  \"build\": " << build_info_json() << ",\n  \"env_kernel_target\": \""
+        << target << "\",\n  \"memcpy_gb_per_second\": " << memcpy_gbs << ",\n  \"results\": [\n";
     for (std::size_t i = 0; i < results.size(); ++i) {
       const auto& r = results[i];
       out << "    {\"env\": \"" << bench::to_string(r.config.env) << "\", \"precision\": \""
@@ -129,7 +144,11 @@ void add_bench_command(CLI::App& app) {
   envs->add_option("--repetitions", *repetitions, "timed repetitions per configuration (median reported)")
       ->transform(integer_in(1, 1000))
       ->capture_default_str();
-  envs->callback([json, repetitions] { run_bench_envs(*json, *repetitions); });
+  auto kernel_target = std::make_shared<std::string>();
+  envs->add_option("--kernel-target", *kernel_target,
+                   "run the float steps at this Highway target (AVX3_DL, AVX3, AVX2, SSE4, ...) instead of the best "
+                   "one the CPU supports: the code of other machines");
+  envs->callback([json, repetitions, kernel_target] { run_bench_envs(*json, *repetitions, *kernel_target); });
 
   auto* potential = cmd->add_subcommand("potential", "Queries/s of the explicit and folded potential, next to a "
                                                      "large GEMM and memcpy bandwidth");

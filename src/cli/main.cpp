@@ -8,7 +8,7 @@
 #include "conventions.hpp"
 #include "exit_codes.hpp"
 #include "mpi_world.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 
 int main(int argc, char** argv) {
   using namespace qshape::cli;

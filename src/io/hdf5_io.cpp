@@ -1,6 +1,6 @@
 #include "qshape/io/hdf5_io.hpp"
 
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>

@@ -12,7 +12,7 @@
 #include <regex>
 #include <stdexcept>
 
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 #include "qshape/core/text.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/pendulum.hpp"

@@ -9,7 +9,7 @@
 #include "qshape/kernels/mlp_kernels.hpp"
 
 #include "qshape/core/aligned.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 
 #include <algorithm>
 #include <array>

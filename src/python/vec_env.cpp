@@ -25,7 +25,7 @@
 #include <utility>
 
 #include "bindings.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/pendulum.hpp"
 #include "qshape/io/task_file.hpp"

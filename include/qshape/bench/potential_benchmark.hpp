@@ -34,7 +34,7 @@
 #include "qshape/bench/env_benchmark.hpp"  // median
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/nn/potential_model.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 #include "qshape/core/rng.hpp"
 
 namespace qshape::bench {

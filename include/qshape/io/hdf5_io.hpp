@@ -264,7 +264,7 @@ class AtomicFileWriter {
 // Records which build of qshape wrote the file on `node` (a file's root):
 // string attributes qshape_version, qshape_git_commit, qshape_compiler,
 // qshape_compile_flags, qshape_kernel_target, qshape_isa_features
-// (core/build_info.hpp). AtomicFileWriter writes them on every file's root.
+// (kernels/build_info.hpp). AtomicFileWriter writes them on every file's root.
 void write_provenance(const Node& node);
 
 // Marks `node` as holding data of `format` ("qshape-replay", ...) at `version`:

@@ -7,13 +7,17 @@
 //                order and pow(x, 2.0); the double instantiation replays
 //                Gymnasium bit for bit, the float one is the plain twin of
 //                the fast kernel.
-//   *_fast:      float, vectorised sin/cos, branch-free lanes.
+//   *_fast:      float, explicit SIMD (Google Highway), branch-free lanes;
+//                each call runs the best of the compiled targets that the
+//                CPU supports (env_kernel_target).
 // torque[i] is the torque requested for env i; the kernel clips it to
 // [torque_low, torque_high] (Pendulum: Gymnasium's np.clip) before use.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
+#include <vector>
 
 #include "qshape/kernels/env_state.hpp"
 
@@ -33,6 +37,23 @@ void acrobot_step_reference(AcrobotView<float> v, const float* torque, const Acr
                             std::size_t begin, std::size_t end);
 void acrobot_step_fast(AcrobotView<float> v, const float* torque, const AcrobotParams& p,
                        std::size_t begin, std::size_t end);
+
+// sin and cos of x[0, n) as the fast kernels compute them (the accuracy tests).
+void sincos_fast(const float* x, float* sin, float* cos, std::size_t n);
+
+// Highway's name of the target the fast kernels run now: "AVX3_DL" (AVX-512
+// with VNNI and friends), "AVX3", "AVX2", "SSE4", "NEON", ...
+std::string env_kernel_target();
+
+// The targets the fast kernels were compiled for that the CPU supports, best
+// first, as Highway's target bits (HWY_AVX2, ...): dispatch runs the first.
+std::vector<std::int64_t> env_kernel_targets();
+
+// Holds dispatch to the target named as env_kernel_target names it (one of
+// env_kernel_targets), for the whole process: benchmarks time the code that
+// other machines run with it. Throws std::invalid_argument naming the
+// choices for any other name.
+void hold_env_kernel_target(const std::string& name);
 
 // Starts a new episode in env i: draws its start state from stream
 // (seed, i), writes the state and observation, zeroes step and return.

@@ -5,7 +5,7 @@
 #include <vector>
 
 #include "qshape/agents/dqn.hpp"
-#include "qshape/core/build_info.hpp"
+#include "qshape/kernels/build_info.hpp"
 #include "qshape/envs/acrobot.hpp"
 #include "qshape/envs/task.hpp"
 

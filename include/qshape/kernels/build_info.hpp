@@ -23,8 +23,10 @@ struct BuildInfo {
                               // differed from it then; "unknown" outside a git checkout
   std::string compiler;       // "GNU 12.2.0"
   std::string compile_flags;  // "Release: -O3 -DNDEBUG -Wall ... -march=native": the library's build type and flags
-  std::string kernel_target;  // the instruction set the kernels were compiled for and the dense-layer kernels:
-                              // "avx512; hand AVX-512 micro-kernels", "avx2; Eigen kernels", ...
+  std::string kernel_target;  // the instruction set the library was compiled for, the dense-layer kernels and
+                              // the Highway target the environment steps run on this CPU:
+                              // "avx512; hand AVX-512 micro-kernels; env steps Highway AVX3_DL",
+                              // "x86-64; Eigen kernels; env steps Highway AVX2", ...
   std::string isa_features;   // the compiler's predefined ISA macros, "sse2 sse4.2 avx avx2 fma avx512f ..."
 };
 
