@@ -68,20 +68,22 @@ std::string isa_level() {
 
 }  // namespace
 
-const BuildInfo& build_info() {
-  static const BuildInfo info = [] {
+BuildInfo build_info() {
+  static const BuildInfo compiled = [] {
     std::string features;
     for (const std::string& f : isa_features()) features += (features.empty() ? "" : " ") + f;
     return BuildInfo{QSHAPE_BUILD_VERSION, QSHAPE_BUILD_GIT_COMMIT, QSHAPE_BUILD_COMPILER, QSHAPE_BUILD_FLAGS,
-                     isa_level() + (QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels") +
-                         "; env steps Highway " + kernels::env_kernel_target(),
+                     isa_level() + (QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels"),
                      features.empty() ? "none" : features};
   }();
+  BuildInfo info = compiled;
+  // Read at each call: a benchmark may hold dispatch to another target.
+  info.kernel_target += "; env steps Highway " + kernels::env_kernel_target();
   return info;
 }
 
 std::vector<std::pair<std::string, std::string>> build_info_fields() {
-  const BuildInfo& b = build_info();
+  const BuildInfo b = build_info();
   return {{"qshape_version", b.version},         {"qshape_git_commit", b.git_commit},
           {"qshape_compiler", b.compiler},       {"qshape_compile_flags", b.compile_flags},
           {"qshape_kernel_target", b.kernel_target}, {"qshape_isa_features", b.isa_features}};

@@ -30,8 +30,9 @@ struct BuildInfo {
   std::string isa_features;   // the compiler's predefined ISA macros, "sse2 sse4.2 avx avx2 fma avx512f ..."
 };
 
-// This build's information.
-const BuildInfo& build_info();
+// This build's information, with the environment steps' target as dispatch
+// picks it now.
+BuildInfo build_info();
 
 // Its fields as (name, value) pairs under the names files record them by:
 // qshape_version, qshape_git_commit, qshape_compiler, qshape_compile_flags,
