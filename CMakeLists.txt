@@ -84,7 +84,8 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
 # carries all of Highway's targets and picks one at run time; they fuse
 # exactly the multiply-adds they spell (hn::MulAdd), the same in every lane.
 # foreach_target.h includes the file again through its own folder.
-set(QSHAPE_HIGHWAY_SOURCES ${PROJECT_SOURCE_DIR}/src/kernels/env_fast.cpp ${PROJECT_SOURCE_DIR}/src/kernels/fma_peak.cpp)
+set(QSHAPE_HIGHWAY_SOURCES ${PROJECT_SOURCE_DIR}/src/kernels/env_fast.cpp ${PROJECT_SOURCE_DIR}/src/kernels/fma_peak.cpp
+  ${PROJECT_SOURCE_DIR}/src/kernels/mlp_simd.cpp)
 set(QSHAPE_HIGHWAY_OPTIONS -ffp-contract=off)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$")
   list(APPEND QSHAPE_HIGHWAY_OPTIONS -march=x86-64)

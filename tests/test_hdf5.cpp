@@ -225,8 +225,7 @@ TEST_F(Hdf5Test, EveryFileRecordsTheBuildAndListsItsAttributes) {
   EXPECT_EQ(root.attr_type("qshape_version"), (std::pair<std::string, std::size_t>{"string", 1}));
   const BuildInfo& build = build_info();
   EXPECT_EQ(build.version.rfind("0.", 0), 0u) << build.version;
-  const std::string dense = QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels";
-  EXPECT_TRUE(build.kernel_target.ends_with(dense + "; env steps Highway " + kernels::env_kernel_target()))
+  EXPECT_TRUE(build.kernel_target.ends_with("; dense layers and env steps Highway " + kernels::env_kernel_target()))
       << build.kernel_target;
   EXPECT_EQ(build_info_json().front(), '{');
   EXPECT_NE(build_info_json().find("\"qshape_git_commit\": \"" + build.git_commit + "\""), std::string::npos);

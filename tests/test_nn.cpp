@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #if defined(__SSE__)
@@ -23,6 +24,7 @@
 #include "qshape/nn/mlp.hpp"
 #include "qshape/bench/nn_bench.hpp"
 #include "qshape/core/rng.hpp"
+#include "kernel_targets.hpp"
 
 namespace {
 
@@ -204,12 +206,14 @@ void check_forward_against_reference(const Sizes& sizes, Eigen::Index batch, dou
 }
 
 TEST(MlpForward, MatchesReferenceKernels) {
-  for (const Eigen::Index batch : {1, 3, 7, 16, 33}) {
-    check_forward_against_reference<double>({5, 8, 6, 3}, batch, 1e-12);
-    check_forward_against_reference<float>({6, 64, 64, 3}, batch, 1e-5);
-    check_forward_against_reference<float>({3, 2}, batch, 1e-6);
-    check_forward_against_reference<float>({17, 31, 1}, batch, 1e-5);
-  }
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    for (const Eigen::Index batch : {1, 3, 7, 16, 33}) {
+      check_forward_against_reference<double>({5, 8, 6, 3}, batch, 1e-12);
+      check_forward_against_reference<float>({6, 64, 64, 3}, batch, 1e-5);
+      check_forward_against_reference<float>({3, 2}, batch, 1e-6);
+      check_forward_against_reference<float>({17, 31, 1}, batch, 1e-5);
+    }
+  });
 }
 
 TEST(MlpForward, EmbeddingIsTheLastHiddenActivationAfterRelu) {
@@ -264,12 +268,14 @@ TEST(MlpForward, WorkspaceGrowsOnlyWithTheBatch) {
 }
 
 TEST(MlpForward, NanPropagatesThroughRelu) {
-  auto net = make_net<float>({2, 4, 1}, 61);
-  Eigen::MatrixXf x = Eigen::MatrixXf::Zero(2, 2);
-  x(0, 1) = std::numeric_limits<float>::quiet_NaN();
-  const Eigen::MatrixXf out = net.forward(x);
-  EXPECT_FALSE(std::isnan(out(0, 0)));
-  EXPECT_TRUE(std::isnan(out(0, 1)));
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    auto net = make_net<float>({2, 4, 1}, 61);
+    Eigen::MatrixXf x = Eigen::MatrixXf::Zero(2, 2);
+    x(0, 1) = std::numeric_limits<float>::quiet_NaN();
+    const Eigen::MatrixXf out = net.forward(x);
+    EXPECT_FALSE(std::isnan(out(0, 0)));
+    EXPECT_TRUE(std::isnan(out(0, 1)));
+  });
 }
 
 // ---------------------------------------------------------------- gradients
@@ -384,129 +390,177 @@ TEST(MlpBackward, OptionsControlWhatIsComputed) {
 
 // ---------------------------------------------------------------- kernels
 
-// Fast kernels against their reference twins, at lengths around the SIMD
-// width (16 floats) so that every loop tail runs.
+// Fast kernels against their reference twins, at every kernel target, at
+// lengths around the SIMD widths (16, 8 and 4 floats) so that every loop tail runs.
 TEST(MlpKernels, FastMatchesReference) {
-  for (const Eigen::Index out : {1, 3, 15, 16, 17, 33}) {
-    for (const Eigen::Index in : {1, 6, 16, 31}) {
-      for (const Eigen::Index batch : {1, 7, 16, 17}) {
-        SCOPED_TRACE(std::to_string(out) + " x " + std::to_string(in) + " batch " + std::to_string(batch));
-        const Eigen::MatrixXf w = random_matrix<float>(out, in, 101);
-        const Eigen::VectorXf b = random_matrix<float>(out, 1, 102);
-        const Eigen::MatrixXf x = random_matrix<float>(in, batch, 103).cwiseMax(0.0f);
-        const Eigen::MatrixXf dy = random_matrix<float>(out, batch, 104);
-        for (const bool relu : {false, true}) {
-          Eigen::MatrixXf fast(out, batch), ref(out, batch);
-          qshape::kernels::dense_forward<float>(fast, w, x, b, relu);
-          qshape::kernels::dense_forward_reference<float>(ref, w, x, b, relu);
-          EXPECT_LE((fast - ref).cwiseAbs().maxCoeff(), 1e-5f);
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    for (const Eigen::Index out : {1, 3, 15, 16, 17, 33}) {
+      for (const Eigen::Index in : {1, 6, 16, 31}) {
+        for (const Eigen::Index batch : {1, 7, 16, 17}) {
+          SCOPED_TRACE(std::to_string(out) + " x " + std::to_string(in) + " batch " + std::to_string(batch));
+          const Eigen::MatrixXf w = random_matrix<float>(out, in, 101);
+          const Eigen::VectorXf b = random_matrix<float>(out, 1, 102);
+          const Eigen::MatrixXf x = random_matrix<float>(in, batch, 103).cwiseMax(0.0f);
+          const Eigen::MatrixXf dy = random_matrix<float>(out, batch, 104);
+          for (const bool relu : {false, true}) {
+            Eigen::MatrixXf fast(out, batch), ref(out, batch);
+            qshape::kernels::dense_forward<float>(fast, w, x, b, relu);
+            qshape::kernels::dense_forward_reference<float>(ref, w, x, b, relu);
+            EXPECT_LE((fast - ref).cwiseAbs().maxCoeff(), 1e-5f);
+          }
+          for (const bool accumulate : {false, true}) {
+            Eigen::MatrixXf dw_fast = random_matrix<float>(out, in, 105), dw_ref = dw_fast;
+            Eigen::VectorXf db_fast = random_matrix<float>(out, 1, 106), db_ref = db_fast;
+            qshape::kernels::dense_param_grad<float>(dw_fast, db_fast, dy, x, accumulate);
+            qshape::kernels::dense_param_grad_reference<float>(dw_ref, db_ref, dy, x, accumulate);
+            EXPECT_LE((dw_fast - dw_ref).cwiseAbs().maxCoeff(), 1e-5f);
+            EXPECT_LE((db_fast - db_ref).cwiseAbs().maxCoeff(), 1e-5f);
+          }
+          Eigen::MatrixXf dx_fast(in, batch), dx_ref(in, batch);
+          qshape::kernels::dense_input_grad<float>(dx_fast, w, dy);
+          qshape::kernels::dense_input_grad_reference<float>(dx_ref, w, dy);
+          EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), 1e-5f);
+          qshape::kernels::dense_input_grad_relu<float>(dx_fast, w, dy, x);
+          qshape::kernels::dense_input_grad_relu_reference<float>(dx_ref, w, dy, x);
+          EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), 1e-5f);
+          EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
         }
-        for (const bool accumulate : {false, true}) {
-          Eigen::MatrixXf dw_fast = random_matrix<float>(out, in, 105), dw_ref = dw_fast;
-          Eigen::VectorXf db_fast = random_matrix<float>(out, 1, 106), db_ref = db_fast;
-          qshape::kernels::dense_param_grad<float>(dw_fast, db_fast, dy, x, accumulate);
-          qshape::kernels::dense_param_grad_reference<float>(dw_ref, db_ref, dy, x, accumulate);
-          EXPECT_LE((dw_fast - dw_ref).cwiseAbs().maxCoeff(), 1e-5f);
-          EXPECT_LE((db_fast - db_ref).cwiseAbs().maxCoeff(), 1e-5f);
-        }
-        Eigen::MatrixXf dx_fast(in, batch), dx_ref(in, batch);
-        qshape::kernels::dense_input_grad<float>(dx_fast, w, dy);
-        qshape::kernels::dense_input_grad_reference<float>(dx_ref, w, dy);
-        EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), 1e-5f);
-        qshape::kernels::dense_input_grad_relu<float>(dx_fast, w, dy, x);
-        qshape::kernels::dense_input_grad_relu_reference<float>(dx_ref, w, dy, x);
-        EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), 1e-5f);
-        EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
       }
     }
-  }
+  });
 }
 
-// The same at the sizes of the blocked AVX-512 path: more rows than one
-// micro-tile (64) with every vector tail, inner lengths beyond one block of
+// The same at the sizes of the blocked path: more rows than one micro-tile
+// (64 at AVX-512, 16 at AVX2, 8 at SSE4) with every vector tail, inner lengths beyond one block of
 // 256 (257, 300, 400: partial sums are stored and reloaded), odd block
 // lengths (the tail of the unrolled inner loop), column counts with every
-// tail of the 6-column tile and of the 4-column thin kernel, and operands
+// tail of the 6-column tile and of the thin kernels, and operands
 // that are blocks of larger matrices (leading dimension > rows).
 TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
-  struct Shape {
-    Eigen::Index out, in, batch;
-  };
-  const std::vector<Shape> shapes = {{64, 64, 100}, {65, 129, 7},  {300, 400, 13}, {127, 3, 257},
-                                     {4, 300, 11},  {2, 17, 130},  {1, 64, 101},   {81, 255, 6},
-                                     {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23}};
-  for (const auto& s : shapes) {
-    SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
-    const Eigen::MatrixXf w_big = random_matrix<float>(s.out + 5, s.in + 2, 121);
-    const Eigen::MatrixXf x_big = random_matrix<float>(s.in + 3, s.batch + 1, 122);
-    const Eigen::MatrixXf dy_big = random_matrix<float>(s.out + 7, s.batch, 123);
-    const Eigen::VectorXf b = random_matrix<float>(s.out, 1, 124);
-    const auto w = w_big.block(2, 1, s.out, s.in);
-    const Eigen::MatrixXf x_relu = x_big.cwiseMax(0.0f);
-    const auto x = x_relu.block(1, 0, s.in, s.batch);
-    const auto dy = dy_big.block(3, 0, s.out, s.batch);
-    const float tol = 1e-5f + 4e-6f * static_cast<float>(std::max({s.in, s.out, s.batch}));
-    for (const bool relu : {false, true}) {
-      Eigen::MatrixXf fast_big = Eigen::MatrixXf::Constant(s.out + 2, s.batch, 7.0f), ref(s.out, s.batch);
-      qshape::kernels::dense_forward<float>(fast_big.topRows(s.out), w, x, b, relu);
-      qshape::kernels::dense_forward_reference<float>(ref, w, x, b, relu);
-      EXPECT_LE((fast_big.topRows(s.out) - ref).cwiseAbs().maxCoeff(), tol);
-      EXPECT_TRUE((fast_big.bottomRows(2).array() == 7.0f).all());  // nothing written past the block
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    struct Shape {
+      Eigen::Index out, in, batch;
+    };
+    const std::vector<Shape> shapes = {{64, 64, 100}, {65, 129, 7},  {300, 400, 13}, {127, 3, 257},
+                                       {4, 300, 11},  {2, 17, 130},  {1, 64, 101},   {81, 255, 6},
+                                       {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23}};
+    for (const auto& s : shapes) {
+      SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
+      const Eigen::MatrixXf w_big = random_matrix<float>(s.out + 5, s.in + 2, 121);
+      const Eigen::MatrixXf x_big = random_matrix<float>(s.in + 3, s.batch + 1, 122);
+      const Eigen::MatrixXf dy_big = random_matrix<float>(s.out + 7, s.batch, 123);
+      const Eigen::VectorXf b = random_matrix<float>(s.out, 1, 124);
+      const auto w = w_big.block(2, 1, s.out, s.in);
+      const Eigen::MatrixXf x_relu = x_big.cwiseMax(0.0f);
+      const auto x = x_relu.block(1, 0, s.in, s.batch);
+      const auto dy = dy_big.block(3, 0, s.out, s.batch);
+      const float tol = 1e-5f + 4e-6f * static_cast<float>(std::max({s.in, s.out, s.batch}));
+      for (const bool relu : {false, true}) {
+        Eigen::MatrixXf fast_big = Eigen::MatrixXf::Constant(s.out + 2, s.batch, 7.0f), ref(s.out, s.batch);
+        qshape::kernels::dense_forward<float>(fast_big.topRows(s.out), w, x, b, relu);
+        qshape::kernels::dense_forward_reference<float>(ref, w, x, b, relu);
+        EXPECT_LE((fast_big.topRows(s.out) - ref).cwiseAbs().maxCoeff(), tol);
+        EXPECT_TRUE((fast_big.bottomRows(2).array() == 7.0f).all());  // nothing written past the block
+      }
+      for (const bool accumulate : {false, true}) {
+        Eigen::MatrixXf dw_fast = random_matrix<float>(s.out, s.in, 125), dw_ref = dw_fast;
+        Eigen::VectorXf db_fast = random_matrix<float>(s.out, 1, 126), db_ref = db_fast;
+        qshape::kernels::dense_param_grad<float>(dw_fast, db_fast, dy, x, accumulate);
+        qshape::kernels::dense_param_grad_reference<float>(dw_ref, db_ref, dy, x, accumulate);
+        EXPECT_LE((dw_fast - dw_ref).cwiseAbs().maxCoeff(), tol);
+        EXPECT_LE((db_fast - db_ref).cwiseAbs().maxCoeff(), tol);
+      }
+      Eigen::MatrixXf dx_fast(s.in, s.batch), dx_ref(s.in, s.batch);
+      qshape::kernels::dense_input_grad<float>(dx_fast, w, dy);
+      qshape::kernels::dense_input_grad_reference<float>(dx_ref, w, dy);
+      EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
+      qshape::kernels::dense_input_grad_relu<float>(dx_fast, w, dy, x);
+      qshape::kernels::dense_input_grad_relu_reference<float>(dx_ref, w, dy, x);
+      EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
+      EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
     }
-    for (const bool accumulate : {false, true}) {
-      Eigen::MatrixXf dw_fast = random_matrix<float>(s.out, s.in, 125), dw_ref = dw_fast;
-      Eigen::VectorXf db_fast = random_matrix<float>(s.out, 1, 126), db_ref = db_fast;
-      qshape::kernels::dense_param_grad<float>(dw_fast, db_fast, dy, x, accumulate);
-      qshape::kernels::dense_param_grad_reference<float>(dw_ref, db_ref, dy, x, accumulate);
-      EXPECT_LE((dw_fast - dw_ref).cwiseAbs().maxCoeff(), tol);
-      EXPECT_LE((db_fast - db_ref).cwiseAbs().maxCoeff(), tol);
+  });
+}
+
+// A sample's outputs (forward, input gradient) are bit-identical whatever the batch around it and its place
+// in it, and an output row's whatever the rows around it: each output is one fixed chain of sums.
+TEST(MlpKernels, OutputsDoNotDependOnTheBatchOrTheOtherRows) {
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    const std::vector<std::pair<Eigen::Index, Eigen::Index>> shapes = {{3, 64}, {64, 6}, {70, 257}, {300, 400}};
+    for (const auto& [out, in] : shapes) {
+      SCOPED_TRACE(std::to_string(out) + " x " + std::to_string(in));
+      const Eigen::Index batch = 37;
+      const Eigen::MatrixXf w = random_matrix<float>(out, in, 131);
+      const Eigen::VectorXf b = random_matrix<float>(out, 1, 132);
+      const Eigen::MatrixXf x = random_matrix<float>(in, batch, 133);
+      const Eigen::MatrixXf dy = random_matrix<float>(out, batch, 134);
+      Eigen::MatrixXf y(out, batch), dx(in, batch);
+      qshape::kernels::dense_forward<float>(y, w, x, b, true);
+      qshape::kernels::dense_input_grad<float>(dx, w, dy);
+      for (const Eigen::Index j : {0, 5, 36}) {
+        for (const Eigen::Index n : {1, 7}) {
+          const Eigen::Index first = std::min(j, batch - n);  // a sub-batch [first, first + n) holding j
+          Eigen::MatrixXf y_part(out, n), dx_part(in, n);
+          qshape::kernels::dense_forward<float>(y_part, w, x.middleCols(first, n), b, true);
+          qshape::kernels::dense_input_grad<float>(dx_part, w, dy.middleCols(first, n));
+          EXPECT_TRUE(y_part.col(j - first) == y.col(j)) << "sample " << j << " of " << n;
+          EXPECT_TRUE(dx_part.col(j - first) == dx.col(j)) << "sample " << j << " of " << n;
+        }
+      }
+      constexpr Eigen::Index kSkip = 5;
+      if (out > 2 * kSkip) {
+        Eigen::MatrixXf y_rows(out - kSkip, batch);
+        qshape::kernels::dense_forward<float>(y_rows, w.bottomRows(out - kSkip), x, b.tail(out - kSkip), true);
+        EXPECT_TRUE(y_rows == y.bottomRows(out - kSkip));
+      }
+      if (in > 2 * kSkip) {
+        Eigen::MatrixXf dx_rows(in - kSkip, batch);
+        qshape::kernels::dense_input_grad<float>(dx_rows, w.rightCols(in - kSkip), dy);
+        EXPECT_TRUE(dx_rows == dx.bottomRows(in - kSkip));
+      }
     }
-    Eigen::MatrixXf dx_fast(s.in, s.batch), dx_ref(s.in, s.batch);
-    qshape::kernels::dense_input_grad<float>(dx_fast, w, dy);
-    qshape::kernels::dense_input_grad_reference<float>(dx_ref, w, dy);
-    EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
-    qshape::kernels::dense_input_grad_relu<float>(dx_fast, w, dy, x);
-    qshape::kernels::dense_input_grad_relu_reference<float>(dx_ref, w, dy, x);
-    EXPECT_LE((dx_fast - dx_ref).cwiseAbs().maxCoeff(), tol);
-    EXPECT_EQ(((x.array() <= 0.0f) && (dx_fast.array() != 0.0f)).count(), 0);
-  }
+  });
 }
 
 TEST(MlpKernels, AdamFastMatchesReference) {
-  const double bc2_sqrt = std::sqrt(1 - 0.999 * 0.999);
-  const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3 * bc2_sqrt / (1 - 0.9 * 0.9), 1e-8 * bc2_sqrt};
-  for (const Eigen::Index n : {1, 15, 16, 17, 100, 511, 512, 513, 1500}) {
-    Eigen::VectorXf p = random_matrix<float>(n, 1, 111), m = random_matrix<float>(n, 1, 112, 0.1);
-    Eigen::VectorXf v = random_matrix<float>(n, 1, 113, 0.01).cwiseAbs();
-    const Eigen::VectorXf g = random_matrix<float>(n, 1, 114);
-    Eigen::VectorXf p_ref = p, m_ref = m, v_ref = v;
-    qshape::kernels::adam_update<float>(p.data(), m.data(), v.data(), g.data(), c, n);
-    qshape::kernels::adam_update_reference<float>(p_ref.data(), m_ref.data(), v_ref.data(), g.data(), c, n);
-    EXPECT_LE((p - p_ref).cwiseAbs().maxCoeff(), 1e-6f) << n;
-    EXPECT_LE((m - m_ref).cwiseAbs().maxCoeff(), 1e-7f) << n;
-    EXPECT_LE((v - v_ref).cwiseAbs().maxCoeff(), 1e-8f) << n;
-  }
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    const double bc2_sqrt = std::sqrt(1 - 0.999 * 0.999);
+    const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3 * bc2_sqrt / (1 - 0.9 * 0.9), 1e-8 * bc2_sqrt};
+    for (const Eigen::Index n : {1, 15, 16, 17, 100, 511, 512, 513, 1500}) {
+      Eigen::VectorXf p = random_matrix<float>(n, 1, 111), m = random_matrix<float>(n, 1, 112, 0.1);
+      Eigen::VectorXf v = random_matrix<float>(n, 1, 113, 0.01).cwiseAbs();
+      const Eigen::VectorXf g = random_matrix<float>(n, 1, 114);
+      Eigen::VectorXf p_ref = p, m_ref = m, v_ref = v;
+      qshape::kernels::adam_update<float>(p.data(), m.data(), v.data(), g.data(), c, n);
+      qshape::kernels::adam_update_reference<float>(p_ref.data(), m_ref.data(), v_ref.data(), g.data(), c, n);
+      EXPECT_LE((p - p_ref).cwiseAbs().maxCoeff(), 1e-6f) << n;
+      EXPECT_LE((m - m_ref).cwiseAbs().maxCoeff(), 1e-7f) << n;
+      EXPECT_LE((v - v_ref).cwiseAbs().maxCoeff(), 1e-8f) << n;
+    }
+  });
 }
 
 TEST(MlpKernels, AdamFlushesDenormalMomentsAndRestoresTheFloatingPointMode) {
-  const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3, 1e-8};
-  const float tiny = std::numeric_limits<float>::denorm_min() * 1000;  // denormal
-  float p = 1.0f, m = tiny, v = tiny, g = 0.0f;
-  float p_ref = p, m_ref = m, v_ref = v;
-#if defined(__SSE__)
-  constexpr unsigned kControl = ~0x3Fu;  // MXCSR without the sticky exception flags
-  const unsigned mode = _mm_getcsr() & kControl;
-#endif
-  qshape::kernels::adam_update<float>(&p, &m, &v, &g, c, 1);
-#if defined(__SSE__)
-  EXPECT_EQ(_mm_getcsr() & kControl, mode);
-#endif
-  qshape::kernels::adam_update_reference<float>(&p_ref, &m_ref, &v_ref, &g, c, 1);
-  EXPECT_EQ(m, 0.0f);
-  EXPECT_EQ(v, 0.0f);
-  EXPECT_GT(m_ref, 0.0f);  // IEEE denormal arithmetic in the reference
-  EXPECT_EQ(p, p_ref);
-  EXPECT_EQ(p, 1.0f);
+  qshape::test::for_each_kernel_target([&](std::int64_t) {
+    const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3, 1e-8};
+    const float tiny = std::numeric_limits<float>::denorm_min() * 1000;  // denormal
+    float p = 1.0f, m = tiny, v = tiny, g = 0.0f;
+    float p_ref = p, m_ref = m, v_ref = v;
+  #if defined(__SSE__)
+    constexpr unsigned kControl = ~0x3Fu;  // MXCSR without the sticky exception flags
+    const unsigned mode = _mm_getcsr() & kControl;
+  #endif
+    qshape::kernels::adam_update<float>(&p, &m, &v, &g, c, 1);
+  #if defined(__SSE__)
+    EXPECT_EQ(_mm_getcsr() & kControl, mode);
+  #endif
+    qshape::kernels::adam_update_reference<float>(&p_ref, &m_ref, &v_ref, &g, c, 1);
+    EXPECT_EQ(m, 0.0f);
+    EXPECT_EQ(v, 0.0f);
+    EXPECT_GT(m_ref, 0.0f);  // IEEE denormal arithmetic in the reference
+    EXPECT_EQ(p, p_ref);
+    EXPECT_EQ(p, 1.0f);
+  });
 }
 
 // ---------------------------------------------------------------- losses

@@ -26,24 +26,28 @@ std::ofstream open_json(const std::string& path) {
   return out;
 }
 
-void run_bench_nn(const std::string& json) {
+void run_bench_nn(const std::string& json, const std::string& kernel_target) {
   std::ofstream out;
   if (!json.empty()) out = open_json(json);
   std::fprintf(stderr, "bench nn: timing the FMA peak, a large GEMM and DQN, TD3, DDPG updates (single thread, "
                        "thread CPU time)...\n");
-  const auto peaks = kernels::fma_peak_per_target();
+  const auto peaks = kernels::fma_peak_per_target();  // lifts any hold of the dispatch: hold after it
+  if (!kernel_target.empty()) kernels::hold_env_kernel_target(kernel_target);
+  const std::string target = kernels::env_kernel_target();
   const auto results = run_nn_bench();
   const double gemm = results.front().gflops;
   // The machine's limit: the best target's peak (the first).
   const double peak = peaks.empty() ? kernels::fma_peak_gflops() : peaks.front().second;
-  std::printf("kernels: %s\nFMA peak (one thread, register-only loop), GFLOP/s:", build_info().kernel_target.c_str());
+  std::printf("kernels: %s; dense layers ran at Highway %s\nFMA peak (one thread, register-only loop), GFLOP/s:",
+              build_info().kernel_target.c_str(), target.c_str());
   for (const auto& [name, gflops] : peaks) std::printf(" %s %.1f", name.c_str(), gflops);
   std::printf("\n%-52s %14s %10s %9s %9s\n", "case", "us/update", "GFLOP/s", "of peak", "of GEMM");
   for (const auto& r : results)
     std::printf("%-52s %14.1f %10.1f %8.0f%% %8.0f%%\n", r.name.c_str(), r.microseconds_per_update, r.gflops,
                 100.0 * r.gflops / peak, 100.0 * r.gflops / gemm);
   if (!json.empty()) {
-    out << "{\n  \"benchmark\": \"nn\",\n  \"build\": " << build_info_json() << ",\n  \"fma_peak_gflops\": " << peak
+    out << "{\n  \"benchmark\": \"nn\",\n  \"build\": " << build_info_json() << ",\n  \"kernel_target\": \"" << target
+        << "\",\n  \"fma_peak_gflops\": " << peak
         << ",\n  \"fma_peak_per_target\": {";
     for (std::size_t i = 0; i < peaks.size(); ++i)
       out << (i ? ", " : "") << "\"" << peaks[i].first << "\": " << peaks[i].second;
@@ -135,7 +139,11 @@ void add_bench_command(CLI::App& app) {
 
   auto* nn = cmd->add_subcommand("nn", "DQN, TD3 and DDPG update cost next to a large single-thread GEMM");
   nn->add_option("--json", *json, "also write the results as JSON");
-  nn->callback([json] { run_bench_nn(*json); });
+  auto nn_target = std::make_shared<std::string>();
+  nn->add_option("--kernel-target", *nn_target,
+                 "run the float dense layers and Adam at this Highway target (AVX3_DL, AVX3, AVX2, SSE4, ...) "
+                 "instead of the best one the CPU supports: the code of other machines");
+  nn->callback([json, nn_target] { run_bench_nn(*json, *nn_target); });
 
   auto repetitions = std::make_shared<int>(5);
   auto* envs = cmd->add_subcommand("envs", "Env-steps/s of both environments and precisions, random actions and "

@@ -1,6 +1,6 @@
 // build_info: the configured values (QSHAPE_BUILD_* definitions from CMake,
 // on this file only), the ISA this library is compiled for and the target
-// the environment steps dispatch to.
+// the dense layers and environment steps dispatch to.
 #include "qshape/kernels/build_info.hpp"
 
 #include "qshape/core/text.hpp"
@@ -73,8 +73,7 @@ const BuildInfo& build_info() {
     std::string features;
     for (const std::string& f : isa_features()) features += (features.empty() ? "" : " ") + f;
     return BuildInfo{QSHAPE_BUILD_VERSION, QSHAPE_BUILD_GIT_COMMIT, QSHAPE_BUILD_COMPILER, QSHAPE_BUILD_FLAGS,
-                     isa_level() + (QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels") +
-                         "; env steps Highway " + kernels::env_kernel_target(),
+                     isa_level() + "; dense layers and env steps Highway " + kernels::env_kernel_target(),
                      features.empty() ? "none" : features};
   }();
   return info;

@@ -7,14 +7,6 @@
 #include <utility>
 #include <vector>
 
-// The hand-written AVX-512 micro-kernels of the dense layers
-// (src/kernels/mlp_kernels.cpp) are compiled in exactly when this is 1.
-#if defined(__AVX512F__) && defined(__FMA__)
-#define QSHAPE_AVX512_KERNELS 1
-#else
-#define QSHAPE_AVX512_KERNELS 0
-#endif
-
 namespace qshape {
 
 struct BuildInfo {
@@ -23,10 +15,10 @@ struct BuildInfo {
                               // differed from it then; "unknown" outside a git checkout
   std::string compiler;       // "GNU 12.2.0"
   std::string compile_flags;  // "Release: -O3 -DNDEBUG -Wall ... -march=native": the library's build type and flags
-  std::string kernel_target;  // the instruction set the library was compiled for, the dense-layer kernels and
-                              // the Highway target the environment steps run on this CPU:
-                              // "avx512; hand AVX-512 micro-kernels; env steps Highway AVX3_DL",
-                              // "x86-64; Eigen kernels; env steps Highway AVX2", ...
+  std::string kernel_target;  // the instruction set the library was compiled for and the Highway target that
+                              // the float dense layers and the environment steps run on this CPU:
+                              // "avx512; dense layers and env steps Highway AVX3_DL",
+                              // "x86-64; dense layers and env steps Highway AVX2", ...
   std::string isa_features;   // the compiler's predefined ISA macros, "sse2 sse4.2 avx avx2 fma avx512f ..."
 };
 

@@ -41,8 +41,9 @@ void acrobot_step_fast(AcrobotView<float> v, const float* torque, const AcrobotP
 // sin and cos of x[0, n) as the fast kernels compute them (the accuracy tests).
 void sincos_fast(const float* x, float* sin, float* cos, std::size_t n);
 
-// Highway's name of the target the fast kernels run now: "AVX3_DL" (AVX-512
-// with VNNI and friends), "AVX3", "AVX2", "SSE4", "NEON", ...
+// Highway's name of the target the fast kernels (these and the float dense
+// layers of mlp_kernels.hpp, dispatched the same way) run now: "AVX3_DL"
+// (AVX-512 with VNNI and friends), "AVX3", "AVX2", "SSE4", "NEON", ...
 std::string env_kernel_target();
 
 // The targets the fast kernels were compiled for that the CPU supports, best
@@ -50,9 +51,9 @@ std::string env_kernel_target();
 std::vector<std::int64_t> env_kernel_targets();
 
 // Holds dispatch to the target named as env_kernel_target names it (one of
-// env_kernel_targets), for the whole process: benchmarks time the code that
-// other machines run with it. Throws std::invalid_argument naming the
-// choices for any other name.
+// env_kernel_targets), for the whole process and all of its Highway kernels
+// (the dense layers too): benchmarks time the code that other machines run
+// with it. Throws std::invalid_argument naming the choices for any other name.
 void hold_env_kernel_target(const std::string& name);
 
 // Starts a new episode in env i: draws its start state from stream
