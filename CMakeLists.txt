@@ -84,7 +84,10 @@ set_source_files_properties(${QSHAPE_REFERENCE_SOURCES} PROPERTIES
 # carries all of Highway's targets and picks one at run time; they fuse
 # exactly the multiply-adds they spell (hn::MulAdd), the same in every lane.
 # foreach_target.h includes the file again through its own folder.
-set(QSHAPE_HIGHWAY_SOURCES ${PROJECT_SOURCE_DIR}/src/kernels/env_fast.cpp ${PROJECT_SOURCE_DIR}/src/kernels/fma_peak.cpp)
+set(QSHAPE_HIGHWAY_SOURCES "")
+foreach(file env_fast fma_peak kernel_target mlp_simd)
+  list(APPEND QSHAPE_HIGHWAY_SOURCES ${PROJECT_SOURCE_DIR}/src/kernels/${file}.cpp)
+endforeach()
 set(QSHAPE_HIGHWAY_OPTIONS -ffp-contract=off)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$")
   list(APPEND QSHAPE_HIGHWAY_OPTIONS -march=x86-64)

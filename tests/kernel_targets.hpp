@@ -11,12 +11,12 @@
 #include <string>
 #include <vector>
 
-#include "qshape/kernels/env_kernels.hpp"
+#include "qshape/kernels/kernel_target.hpp"
 
 namespace qshape::test {
 
 inline std::vector<std::int64_t> kernel_test_targets() {
-  std::vector<std::int64_t> simd, all = kernels::env_kernel_targets();
+  std::vector<std::int64_t> simd, all = kernels::kernel_targets();
   for (const std::int64_t t : all)
     if ((t & (HWY_EMU128 | HWY_SCALAR)) == 0) simd.push_back(t);
   return simd.empty() ? all : simd;

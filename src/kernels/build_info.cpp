@@ -1,10 +1,10 @@
 // build_info: the configured values (QSHAPE_BUILD_* definitions from CMake,
 // on this file only), the ISA this library is compiled for and the target
-// the environment steps dispatch to.
+// the dense layers and environment steps dispatch to.
 #include "qshape/kernels/build_info.hpp"
 
 #include "qshape/core/text.hpp"
-#include "qshape/kernels/env_kernels.hpp"
+#include "qshape/kernels/kernel_target.hpp"
 
 #ifndef QSHAPE_BUILD_VERSION
 #error "QSHAPE_BUILD_VERSION, QSHAPE_BUILD_GIT_COMMIT, QSHAPE_BUILD_COMPILER and QSHAPE_BUILD_FLAGS must be defined"
@@ -73,12 +73,12 @@ BuildInfo build_info() {
     std::string features;
     for (const std::string& f : isa_features()) features += (features.empty() ? "" : " ") + f;
     return BuildInfo{QSHAPE_BUILD_VERSION, QSHAPE_BUILD_GIT_COMMIT, QSHAPE_BUILD_COMPILER, QSHAPE_BUILD_FLAGS,
-                     isa_level() + (QSHAPE_AVX512_KERNELS ? "; hand AVX-512 micro-kernels" : "; Eigen kernels"),
-                     features.empty() ? "none" : features};
+                     isa_level(), features.empty() ? "none" : features};
   }();
   BuildInfo info = compiled;
   // Read at each call: a benchmark may hold dispatch to another target.
-  info.kernel_target += "; env steps Highway " + kernels::env_kernel_target();
+  info.kernel_target += "; dense layers and env steps Highway " + kernels::highway_version() + " " +
+                        kernels::kernel_target();
   return info;
 }
 

@@ -42,9 +42,6 @@
 #include <algorithm>
 #include <cstdint>
 #include <numbers>
-#include <stdexcept>
-#include <string>
-#include <vector>
 
 #include "qshape/kernels/env_kernels.hpp"
 #include "qshape/kernels/episode_bookkeeping.hpp"
@@ -390,22 +387,6 @@ HWY_EXPORT(AcrobotStep);
 void sincos_fast(const float* x, float* sin, float* cos, std::size_t n) {
   using namespace env_fast;
   HWY_DYNAMIC_DISPATCH(SinCosArray)(x, sin, cos, n);
-}
-
-std::vector<std::int64_t> env_kernel_targets() { return hwy::SupportedAndGeneratedTargets(); }
-
-std::string env_kernel_target() { return hwy::TargetName(env_kernel_targets().front()); }
-
-void hold_env_kernel_target(const std::string& name) {
-  std::string choices;
-  for (const std::int64_t target : env_kernel_targets()) {
-    if (name == hwy::TargetName(target)) {
-      hwy::SetSupportedTargetsForTest(target);  // Highway's one way to restrict dispatch
-      return;
-    }
-    choices += (choices.empty() ? "" : ", ") + std::string(hwy::TargetName(target));
-  }
-  throw std::invalid_argument("kernel target '" + name + "' is not one this build holds for this CPU: " + choices);
 }
 
 void pendulum_step_fast(PendulumView<float> v, const float* torque, const PendulumParams& p, double torque_low,
