@@ -3,7 +3,12 @@ project(qshape VERSION 0.1.0 LANGUAGES C CXX)
 
 option(QSHAPE_TESTS "Build the GoogleTest suite" ON)
 option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
-option(QSHAPE_NATIVE "Compile for this machine's instruction set (-march=native)" ON)
+# Off, the binary runs on any machine of its architecture, and the Highway
+# kernels (environment steps, float dense layers) still pick the best code for
+# the CPU at run time; on, Eigen's own products (the explicit potential,
+# double precision) are compiled for this machine too, and the binary runs
+# only on CPUs like it.
+option(QSHAPE_NATIVE "Compile everything for this machine's instruction set (-march=native)" OFF)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
 option(QSHAPE_FUZZ "Build the libFuzzer targets of tests/fuzz with clang, ASan and UBSan (tools/fuzz.sh)" OFF)

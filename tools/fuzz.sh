@@ -21,11 +21,8 @@ if [ ${#kinds[@]} -eq 0 ]; then
 fi
 
 # Debug: assertions on (toml++'s and Eigen's among them); -O1 -g1 for speed and file:line traces.
-# The readers under test do not depend on the instruction set, and a
-# portable build compiles faster than -march=native.
 CC=clang-14 CXX=clang++-14 tools/setup.sh "$build_dir" -DQSHAPE_FUZZ=ON -DCMAKE_BUILD_TYPE=Debug \
-  "-DCMAKE_CXX_FLAGS_DEBUG=-O1 -g1" -DQSHAPE_NATIVE=OFF -DQSHAPE_TESTS=OFF -DQSHAPE_BENCH=OFF -DQSHAPE_PYTHON=OFF \
-  -DQSHAPE_MPI=OFF
+  "-DCMAKE_CXX_FLAGS_DEBUG=-O1 -g1" -DQSHAPE_TESTS=OFF -DQSHAPE_BENCH=OFF -DQSHAPE_PYTHON=OFF -DQSHAPE_MPI=OFF
 
 # The first frame of a report's stack that is neither the sanitizers', libFuzzer's nor libc's.
 first_frame() {

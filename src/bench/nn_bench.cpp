@@ -1,4 +1,5 @@
 #include "qshape/bench/nn_bench.hpp"
+#include "qshape/kernels/mlp_kernels.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -204,12 +205,15 @@ GemmBench::GemmBench(Eigen::Index n, std::uint64_t seed) : n_(n) {
   a_.resize(n, n);
   b_.resize(n, n);
   c_.resize(n, n);
+  zero_bias_ = Eigen::VectorXf::Zero(n);
   fill_uniform(a_, rng, -1.0, 1.0);
   fill_uniform(b_, rng, -1.0, 1.0);
   name_ = "gemm " + std::to_string(n) + " x " + std::to_string(n) + " x " + std::to_string(n);
 }
 
-void GemmBench::run() { c_.noalias() = a_ * b_; }
+// The dense layers' product (dispatched at run time), so that the reference
+// is the same code at the same target in every build.
+void GemmBench::run() { kernels::dense_forward<float>(c_, a_, b_, zero_bias_, false); }
 
 double gemm_gflops_now(Eigen::Index n, int repetitions) {
   GemmBench gemm(n);

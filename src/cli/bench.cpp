@@ -36,8 +36,10 @@ void run_bench_nn(const std::string& json, const std::string& kernel_target) {
   const std::string target = kernels::kernel_target();
   const auto results = run_nn_bench();
   const double gemm = results.front().gflops;
-  // The machine's limit: the best target's peak (the first).
-  const double peak = peaks.empty() ? kernels::fma_peak_gflops() : peaks.front().second;
+  // The limit of the target the layers ran at (the best, the first, unless held).
+  double peak = peaks.empty() ? kernels::fma_peak_gflops() : peaks.front().second;
+  for (const auto& [name, gflops] : peaks)
+    if (name == target) peak = gflops;
   std::printf("kernels: %s; dense layers ran at Highway %s\nFMA peak (one thread, register-only loop), GFLOP/s:",
               build_info().kernel_target.c_str(), target.c_str());
   for (const auto& [name, gflops] : peaks) std::printf(" %s %.1f", name.c_str(), gflops);

@@ -148,8 +148,9 @@ class ActorCriticUpdateBench {
   std::string name_;
 };
 
-// C (n x n) = A (n x n) * B (n x n) in float on one thread: the reference
-// rate the MLP update is compared with.
+// C (n x n) = A (n x n) * B (n x n) in float on one thread, through the
+// dense layers' product (kernels::dense_forward): the reference rate the MLP
+// update is compared with.
 class GemmBench {
  public:
   explicit GemmBench(Eigen::Index n, std::uint64_t seed = 0);
@@ -163,6 +164,7 @@ class GemmBench {
  private:
   Eigen::Index n_;
   Eigen::MatrixXf a_, b_, c_;  // n x n each
+  Eigen::VectorXf zero_bias_;  // n
   std::string name_;
 };
 
