@@ -104,7 +104,8 @@ set_source_files_properties(${QSHAPE_HIGHWAY_SOURCES} PROPERTIES
 # potential_kernels.cpp passes 64-byte GCC vectors between functions of its
 # own; without AVX-512 GCC notes that their ABI differs, which does not
 # matter for functions that no other file calls.
-set_source_files_properties(${PROJECT_SOURCE_DIR}/src/kernels/potential_kernels.cpp PROPERTIES COMPILE_OPTIONS -Wno-psabi)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/kernels/potential_kernels.cpp
+  PROPERTIES COMPILE_OPTIONS -Wno-psabi)
 # The build tree, so that a program run from it finds the source tree's data/ (src/core/data_dir.cpp).
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTIES
   COMPILE_DEFINITIONS "QSHAPE_SOURCE_DIR=\"${PROJECT_SOURCE_DIR}\";QSHAPE_BINARY_DIR=\"${PROJECT_BINARY_DIR}\""
