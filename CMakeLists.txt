@@ -169,9 +169,11 @@ target_link_libraries(qshape
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
   PRIVATE $<BUILD_INTERFACE:qshape_flags> hwy::hwy)
 # Highway's AVX3_DL target (Ice Lake, Zen 4 and later: AVX-512 with VNNI,
-# VBMI2, ...) besides SSE4, AVX2 and AVX3; SSSE3 machines run the baseline.
-# Public, so that the tests enumerate the same targets as the kernels.
-target_compile_definitions(qshape PUBLIC HWY_WANT_AVX3_DL=1 HWY_DISABLED_TARGETS=HWY_SSSE3)
+# VBMI2, ...) besides SSE4, AVX2 and AVX3; SSSE3 machines run the baseline,
+# and SVE is left out (docs/kernels.md). Public, so that the tests enumerate
+# the same targets as the kernels.
+target_compile_definitions(qshape PUBLIC HWY_WANT_AVX3_DL=1
+  "HWY_DISABLED_TARGETS=(HWY_SSSE3|HWY_SVE|HWY_SVE2|HWY_SVE_256|HWY_SVE2_128)")
 target_precompile_headers(qshape PRIVATE ${QSHAPE_PCH_HEADERS})
 # One training run is single-threaded and deterministic; parallelism comes
 # from running many runs at once. Without this, Eigen would split its GEMMs

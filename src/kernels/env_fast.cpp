@@ -2,7 +2,7 @@
 // (pendulum_reference.cpp, acrobot_reference.cpp) on Google Highway vectors,
 // with every per-lane decision (clipping, angle wrap, termination,
 // truncation) a select. foreach_target.h compiles the kernels once per target
-// (SSE4, AVX2, AVX-512, AVX-512 with VNNI and friends; NEON and SVE on Arm)
+// (SSE4, AVX2, AVX-512, AVX-512 with VNNI and friends; NEON on Arm)
 // and each call runs the best one the CPU supports (Highway's dynamic
 // dispatch), so the same source gives full vectors at every x86 level. This
 // file is compiled for the baseline of its architecture in every build
