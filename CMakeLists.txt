@@ -13,11 +13,17 @@ option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
 option(QSHAPE_FUZZ "Build the libFuzzer targets of tests/fuzz with clang, ASan and UBSan (tools/fuzz.sh)" OFF)
 
-# Rebuilds of unchanged files come from ccache when it is installed.
+# Rebuilds of unchanged files come from ccache when it is installed, in any
+# clone or build directory: paths are hashed relative to the source tree, and
+# no header is precompiled (a precompiled header's bytes differ from one
+# build to the next, and ccache, which hashes them, would miss on every file
+# that uses it).
 find_program(QSHAPE_CCACHE ccache)
 if(QSHAPE_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
-  set(CMAKE_C_COMPILER_LAUNCHER ${QSHAPE_CCACHE})
-  set(CMAKE_CXX_COMPILER_LAUNCHER ${QSHAPE_CCACHE})
+  set(QSHAPE_CCACHE_LAUNCHER ${CMAKE_COMMAND} -E env CCACHE_BASEDIR=${PROJECT_SOURCE_DIR} ${QSHAPE_CCACHE})
+  set(CMAKE_C_COMPILER_LAUNCHER ${QSHAPE_CCACHE_LAUNCHER})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${QSHAPE_CCACHE_LAUNCHER})
+  set(CMAKE_DISABLE_PRECOMPILE_HEADERS ON)
 endif()
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -111,8 +117,9 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTI
   COMPILE_DEFINITIONS "QSHAPE_SOURCE_DIR=\"${PROJECT_SOURCE_DIR}\";QSHAPE_BINARY_DIR=\"${PROJECT_BINARY_DIR}\""
   SKIP_PRECOMPILE_HEADERS ON)
 
-# Precompiled headers: CLI11 and GoogleTest are parsed once per target
-# instead of once per file (about 9% of a clean build's compile time). Eigen
+# Precompiled headers, where ccache is not installed: CLI11 and GoogleTest
+# are parsed once per target instead of once per file (about 9% of a clean
+# build's compile time). Eigen
 # stays out: GCC 12's false AVX-512 -Wmaybe-uninitialized warnings come back,
 # as the pragmas of qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
