@@ -18,7 +18,7 @@ namespace qshape::test {
 inline std::vector<std::int64_t> kernel_test_targets() {
   std::vector<std::int64_t> simd, all = kernels::kernel_targets();
   for (const std::int64_t t : all)
-    if ((t & (HWY_EMU128 | HWY_SCALAR)) == 0) simd.push_back(t);
+    if (kernels::is_simd_target(t)) simd.push_back(t);
   return simd.empty() ? all : simd;
 }
 

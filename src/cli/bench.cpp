@@ -31,7 +31,7 @@ void run_bench_nn(const std::string& json, const std::string& kernel_target) {
   if (!json.empty()) out = open_json(json);
   std::fprintf(stderr, "bench nn: timing the FMA peak, a large GEMM and DQN, TD3, DDPG updates (single thread, "
                        "thread CPU time)...\n");
-  const auto peaks = kernels::fma_peak_per_target();  // lifts any hold of the dispatch: hold after it
+  const auto peaks = kernels::fma_peak_per_target();  // before the hold: the peaks of every target
   if (!kernel_target.empty()) kernels::hold_kernel_target(kernel_target);
   const std::string target = kernels::kernel_target();
   const auto results = run_nn_bench();
@@ -40,8 +40,7 @@ void run_bench_nn(const std::string& json, const std::string& kernel_target) {
   double peak = peaks.empty() ? kernels::fma_peak_gflops() : peaks.front().second;
   for (const auto& [name, gflops] : peaks)
     if (name == target) peak = gflops;
-  std::printf("kernels: %s; dense layers ran at Highway %s\nFMA peak (one thread, register-only loop), GFLOP/s:",
-              build_info().kernel_target.c_str(), target.c_str());
+  std::printf("kernels: %s\nFMA peak (one thread, register-only loop), GFLOP/s:", build_info().kernel_target.c_str());
   for (const auto& [name, gflops] : peaks) std::printf(" %s %.1f", name.c_str(), gflops);
   std::printf("\n%-52s %14s %10s %9s %9s\n", "case", "us/update", "GFLOP/s", "of peak", "of GEMM");
   for (const auto& r : results)

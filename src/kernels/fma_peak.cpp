@@ -12,6 +12,7 @@
 #include <cstdint>
 
 #include "qshape/kernels/fma_peak.hpp"
+#include "qshape/kernels/kernel_target.hpp"
 
 namespace qshape::kernels::fma_peak {
 
@@ -73,12 +74,15 @@ double fma_peak_gflops(double min_seconds) {
 
 std::vector<std::pair<std::string, double>> fma_peak_per_target(double min_seconds) {
   std::vector<std::pair<std::string, double>> peaks;
-  for (const std::int64_t target : hwy::SupportedAndGeneratedTargets()) {
-    if ((target & (HWY_EMU128 | HWY_SCALAR)) != 0) continue;
+  // The targets dispatch may pick now, as a mask: restoring it keeps a hold (hold_kernel_target) in force.
+  std::int64_t allowed = 0;
+  for (const std::int64_t target : kernel_targets()) {
+    allowed |= target;
+    if (!is_simd_target(target)) continue;
     hwy::SetSupportedTargetsForTest(target);
     peaks.emplace_back(hwy::TargetName(target), fma_peak_gflops(min_seconds));
   }
-  hwy::SetSupportedTargetsForTest(0);
+  hwy::SetSupportedTargetsForTest(allowed);
   return peaks;
 }
 

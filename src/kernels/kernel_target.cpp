@@ -12,6 +12,8 @@ std::string kernel_target() { return hwy::TargetName(kernel_targets().front()); 
 
 std::vector<std::int64_t> kernel_targets() { return hwy::SupportedAndGeneratedTargets(); }
 
+bool is_simd_target(std::int64_t target) { return (target & (HWY_EMU128 | HWY_SCALAR)) == 0; }
+
 void hold_kernel_target(const std::string& name) {
   std::string choices;
   for (const std::int64_t target : kernel_targets()) {

@@ -13,9 +13,11 @@ namespace qshape::kernels {
 // the calling thread's CPU clock for at least min_seconds.
 double fma_peak_gflops(double min_seconds = 0.2);
 
-// fma_peak_gflops at every SIMD target that this build holds and the CPU
-// supports, best first, as {Highway target name, GFLOP/s}. It holds dispatch
-// to each target in turn, so no other thread may run kernels meanwhile.
+// fma_peak_gflops at every SIMD target that dispatch may pick now (those this
+// build holds and the CPU supports, or the one held by hold_kernel_target),
+// best first, as {Highway target name, GFLOP/s}. It holds dispatch to each
+// target in turn, so no other thread may run kernels meanwhile, and leaves
+// dispatch as it found it.
 std::vector<std::pair<std::string, double>> fma_peak_per_target(double min_seconds = 0.2);
 
 }  // namespace qshape::kernels

@@ -18,6 +18,10 @@ std::string kernel_target();
 // first, as Highway's target bits (HWY_AVX2, ...): dispatch runs the first.
 std::vector<std::int64_t> kernel_targets();
 
+// Whether a target of kernel_targets has vectors (not Highway's scalar or
+// 128-bit emulation fallbacks).
+bool is_simd_target(std::int64_t target);
+
 // Holds dispatch to the target of that name (one of kernel_targets) for the
 // whole process: benchmarks time the code that other machines run with it.
 // Throws std::invalid_argument naming the choices for any other name.
