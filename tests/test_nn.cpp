@@ -522,6 +522,66 @@ TEST(MlpKernels, OutputsDoNotDependOnTheBatchOrTheOtherRows) {
   });
 }
 
+// The kernels of every two targets agree within float tolerance: what a training run may differ by between
+// machines. Every product but the thin forward is one multiply-add chain per output in the same order at
+// each target, so the targets with fused multiply-adds compute them bit for bit alike; the thin forward's
+// dot products and Adam's reciprocal estimate depend on the vector width.
+TEST(MlpKernels, TargetsAgreeWithinFloatTolerance) {
+  struct Outputs {
+    Eigen::MatrixXf y, dw, dx;
+    Eigen::VectorXf db, p, m, v;
+  };
+  struct Shape {
+    Eigen::Index out, in, batch;
+  };
+  const std::vector<Shape> shapes = {{64, 64, 32}, {3, 64, 32}, {300, 400, 13}, {1, 300, 17}, {65, 6, 7}};
+  const auto run = [](const Shape& s) {
+    const Eigen::MatrixXf w = random_matrix<float>(s.out, s.in, 141);
+    const Eigen::VectorXf b = random_matrix<float>(s.out, 1, 142);
+    const Eigen::MatrixXf x = random_matrix<float>(s.in, s.batch, 143).cwiseMax(0.0f);
+    const Eigen::MatrixXf dy = random_matrix<float>(s.out, s.batch, 144);
+    Outputs o{Eigen::MatrixXf(s.out, s.batch), Eigen::MatrixXf(s.out, s.in), Eigen::MatrixXf(s.in, s.batch),
+              Eigen::VectorXf(s.out), random_matrix<float>(s.out * s.in, 1, 145),
+              random_matrix<float>(s.out * s.in, 1, 146, 0.1),
+              random_matrix<float>(s.out * s.in, 1, 147, 0.01).cwiseAbs()};
+    qshape::kernels::dense_forward<float>(o.y, w, x, b, true);
+    qshape::kernels::dense_param_grad<float>(o.dw, o.db, dy, x, false);
+    qshape::kernels::dense_input_grad_relu<float>(o.dx, w, dy, x);
+    const qshape::kernels::AdamCoefficients c{0.9, 0.999, 1e-3, 1e-8};
+    qshape::kernels::adam_update<float>(o.p.data(), o.m.data(), o.v.data(), o.dw.data(), c, o.p.size());
+    return o;
+  };
+  const std::vector<std::int64_t> targets = qshape::test::kernel_test_targets();
+  for (const Shape& s : shapes) {
+    SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
+    hwy::SetSupportedTargetsForTest(targets.front());
+    const Outputs best = run(s);
+    const float tol = 2e-5f + 8e-6f * static_cast<float>(std::max({s.in, s.out, s.batch}));
+    for (const std::int64_t target : targets) {
+      hwy::SetSupportedTargetsForTest(target);
+      SCOPED_TRACE(std::string("Highway target ") + hwy::TargetName(target));
+      const Outputs o = run(s);
+      EXPECT_LE((o.y - best.y).cwiseAbs().maxCoeff(), tol);
+      EXPECT_LE((o.dw - best.dw).cwiseAbs().maxCoeff(), tol);
+      EXPECT_LE((o.dx - best.dx).cwiseAbs().maxCoeff(), tol);
+      EXPECT_LE((o.p - best.p).cwiseAbs().maxCoeff(), 2e-6f);
+      EXPECT_LE((o.m - best.m).cwiseAbs().maxCoeff(), 1e-7f);
+      EXPECT_LE((o.v - best.v).cwiseAbs().maxCoeff(), 1e-8f);
+      EXPECT_TRUE(o.db == best.db);  // sums in the same order, no products
+      if (qshape::test::target_has_fma(target) && qshape::test::target_has_fma(targets.front())) {
+        if (s.out > 4) {
+          EXPECT_TRUE(o.y == best.y);
+        }
+        EXPECT_TRUE(o.dw == best.dw);
+        EXPECT_TRUE(o.dx == best.dx);
+        EXPECT_TRUE(o.m == best.m);
+        EXPECT_TRUE(o.v == best.v);
+      }
+    }
+  }
+  hwy::SetSupportedTargetsForTest(0);
+}
+
 TEST(MlpKernels, AdamFastMatchesReference) {
   qshape::test::for_each_kernel_target([&](std::int64_t) {
     const double bc2_sqrt = std::sqrt(1 - 0.999 * 0.999);
