@@ -435,7 +435,8 @@ TEST(MlpKernels, FastMatchesReference) {
 // 256 (257, 300, 400: partial sums are stored and reloaded), odd block
 // lengths (the tail of the unrolled inner loop), column counts with every
 // tail of the 6-column tile and of the thin kernels, and operands
-// that are blocks of larger matrices (leading dimension > rows).
+// that are blocks of larger matrices (leading dimension > rows); products of 512 rows and more pack both
+// operands, B in blocks of 1024 columns (513 x 37 at batch 1030, and the input gradient of 520 inputs).
 TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
   qshape::test::for_each_kernel_target([&](std::int64_t) {
     struct Shape {
@@ -443,7 +444,8 @@ TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
     };
     const std::vector<Shape> shapes = {{64, 64, 100}, {65, 129, 7},  {300, 400, 13}, {127, 3, 257},
                                        {4, 300, 11},  {2, 17, 130},  {1, 64, 101},   {81, 255, 6},
-                                       {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23}};
+                                       {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23},
+                                       {513, 37, 1030}, {7, 520, 19}};
     for (const auto& s : shapes) {
       SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
       const Eigen::MatrixXf w_big = random_matrix<float>(s.out + 5, s.in + 2, 121);
@@ -486,7 +488,8 @@ TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
 // in it, and an output row's whatever the rows around it: each output is one fixed chain of sums.
 TEST(MlpKernels, OutputsDoNotDependOnTheBatchOrTheOtherRows) {
   qshape::test::for_each_kernel_target([&](std::int64_t) {
-    const std::vector<std::pair<Eigen::Index, Eigen::Index>> shapes = {{3, 64}, {64, 6}, {70, 257}, {300, 400}};
+    const std::vector<std::pair<Eigen::Index, Eigen::Index>> shapes = {{3, 64},    {64, 6},  {70, 257},
+                                                                       {300, 400}, {600, 33}, {20, 530}};
     for (const auto& [out, in] : shapes) {
       SCOPED_TRACE(std::to_string(out) + " x " + std::to_string(in));
       const Eigen::Index batch = 37;

@@ -130,7 +130,7 @@ TEST(Potential, ScratchStaysWithinTheSimilarityBudget) {
   for (Index b : {1, 600, 3}) {
     const Eigen::MatrixXf queries = random_matrix(d, b, 27 + static_cast<std::uint64_t>(b));
     Forms f{Eigen::VectorXf(b), Eigen::VectorXf(b)};
-    qshape::kernels::potential_explicit(f.explicit_phi, queries, unit_e, q, scratch);
+    qshape::kernels::potential_explicit(f.explicit_phi, queries, unit_e.transpose(), q, scratch);
     Eigen::VectorXf w(d);
     qshape::kernels::fold_potential_weights(w, e, q);
     qshape::kernels::potential_folded(f.folded_phi, queries, w);
@@ -181,7 +181,7 @@ TEST(Potential, ZeroEmbeddingInZContributesNothing) {
   const Forms f = both_forms(model, queries);
   ASSERT_TRUE(f.explicit_phi.allFinite());
   ASSERT_TRUE(f.folded_phi.allFinite());
-  EXPECT_TRUE(model.unit_embeddings().col(7).isZero(0.0f));
+  EXPECT_TRUE(model.unit_embeddings_t().row(7).isZero(0.0f));
   expect_forms_match(f, reference(queries, e, q), d, q, "zero e_7");
   // Phi over Z equals (|Z| - 1)/|Z| times Phi over Z without the zero pair.
   Eigen::MatrixXf e_rest(d, set_size - 1);
@@ -310,7 +310,8 @@ TEST(Potential, ValidationNamesTheProblem) {
   Eigen::VectorXf w(4);
   const Eigen::MatrixXf empty_e(4, 0);
   const Eigen::VectorXf empty_q(0);
-  expect_invalid([&] { qshape::kernels::potential_explicit(phi, queries, empty_e, empty_q, scratch); }, {"|Z| = 0"});
+  expect_invalid([&] { qshape::kernels::potential_explicit(phi, queries, empty_e.transpose(), empty_q, scratch); },
+                 {"|Z| = 0"});
   expect_invalid([&] { qshape::kernels::fold_potential_weights(w, empty_e, empty_q); }, {"|Z| = 0"});
   expect_invalid([&] { qshape::kernels::potential_reference_double(phi_ref, queries, empty_e, empty_q); },
                  {"|Z| = 0"});

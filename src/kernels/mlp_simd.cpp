@@ -64,10 +64,16 @@ struct Gemm {
   bool a_padded = false;    // the columns of A hold zeros from row m up to a multiple of 16
 };
 
+// Products of at least this many rows pack both operands (PackA, PackB), and their columns are taken in
+// blocks of kNc (the packed B of one block: at most kKcMax x kNc floats, 1 MiB).
+constexpr Index kLargeRows = 512;
+constexpr Index kNc = 1024;
+
 // Per-thread scratch (grows, never shrinks; 64-byte aligned, so that a column starting on a multiple of 16
-// floats loads without splitting cache lines). Slot 0 holds transposed weights, slot 1 packed panels of A.
+// floats loads without splitting cache lines). Slot 0 holds transposed weights, slot 1 packed panels of A,
+// slot 2 packed panels of B.
 float* scratch(std::size_t n, int slot) {
-  thread_local std::array<Column<float>, 2> buffers;
+  thread_local std::array<Column<float>, 3> buffers;
   Column<float>& buffer = buffers[static_cast<std::size_t>(slot)];
   if (buffer.size() < n) buffer.resize(n);
   return buffer.data();
@@ -127,6 +133,7 @@ struct TileArgs {
   const float* a;     // A(ic, pc), columns lda apart, full vectors readable
   Index lda;
   const float* b;     // B(pc, jc)
+  Index rsb, csb;     // B(k, n) = b[k * rsb + n * csb]
   float* c;           // C(ic, jc)
   const float* bias;  // bias + ic or null
   const float* mask;  // mask(ic, jc) or null
@@ -158,12 +165,12 @@ void Tile(const Gemm& g, const TileArgs& t) {
     for (int v = 0; v < MV; ++v) av[v] = hn::LoadU(d, a + kLanes * v);
 #pragma GCC unroll 6
     for (int n = 0; n < NR; ++n) {
-      const V bv = hn::Set(d, b[n * g.csb]);
+      const V bv = hn::Set(d, b[n * t.csb]);
 #pragma GCC unroll 4
       for (int v = 0; v < MV; ++v) acc[n][v] = hn::MulAdd(av[v], bv, acc[n][v]);
     }
     a += t.lda;
-    b += g.rsb;
+    b += t.rsb;
   }
   if (t.finish) {
     const V zero = hn::Zero(d);
@@ -217,9 +224,34 @@ constexpr std::array<std::array<TileFn, kNr>, kMv> kTiles = TileTable(std::make_
 // by column, so that A is read in memory order: otherwise most column loads of the tiles straddle two cache
 // lines (a 300-row weight matrix: 3 of every 4 columns at AVX-512), and the tiles that first touch a panel
 // wait on its scattered cache misses. The copy is reused by every column tile, so it pays from two tiles on.
-// A TD3 run at [400, 300] alone measured 10% faster for it (bench/README.md). A ragged last vector is packed
-// too (zero-padded), so that the tiles read A in full vectors only.
-bool PackA(const Gemm& g) { return (g.lda % 16 != 0 && g.n > kNr) || (g.m % kLanes != 0 && !g.a_padded); }
+// A TD3 run at [400, 300] alone measured 10% faster for it (bench/README.md). Large products are packed
+// whatever lda is: a column stride of a multiple of 4 KiB (1024 floats) maps every column to the same L1
+// sets. A ragged last vector is packed too (zero-padded), so that the tiles read A in full vectors only.
+bool PackA(const Gemm& g) {
+  return ((g.lda % 16 != 0 || g.m >= kLargeRows) && g.n > kNr) || (g.m % kLanes != 0 && !g.a_padded);
+}
+
+// Large products also copy each block of B (kc x up to kNc columns) into contiguous tile panels, read by
+// every row tile: their six column streams otherwise conflict in L1 as A's columns do. With both packed, the
+// 1024^3 product went from 52-57% to 85-92% of the FMA peak at AVX2 and from 73% to 78-88% at AVX-512
+// (bench/results/2026-12-18-2core-zen5-nn-large-products.json); below 512 rows packing B measured slower, its
+// copy read by too few row tiles.
+bool PackB(const Gemm& g) { return g.m >= kLargeRows && g.n > kNr; }
+
+// Columns of the next tile, with `left` columns to go: full 6-column tiles; a remainder of 1 or 2 columns is
+// merged with the last full tile into two tiles of 3 or 4 (a 1- or 2-column tile loads its A vectors for
+// only one or two multiply-adds each).
+Index TileColumns(Index left) { return (left > kNr && left < kNr + 3) ? (left + 1) / 2 : std::min<Index>(kNr, left); }
+
+// Tile panels of B(pc.., j0..j1): per tile of nr columns, kc rows of nr contiguous floats.
+void PackPanelsB(float* out, const Gemm& g, Index pc, Index kc, Index j0, Index j1) {
+  for (Index jc = j0, nr = 0; jc < j1; jc += nr) {
+    nr = TileColumns(j1 - jc);
+    const float* src = g.b + pc * g.rsb + jc * g.csb;
+    for (Index k = 0; k < kc; ++k)
+      for (Index n = 0; n < nr; ++n) *out++ = src[k * g.rsb + n * g.csb];
+  }
+}
 
 // panels[p * kMr * kc + k * kMr + r] = A(kMr p + r, pc + k) for rows < m, zeros in the rest of the last
 // vector (vectors past it in the last panel are not written, and its tiles do not read them).
@@ -237,10 +269,12 @@ void PackPanels(float* panels, const Gemm& g, Index pc, Index kc) {
 }
 
 void RunGemm(const Gemm& g) {
-  const bool pack = PackA(g);
+  const bool pack = PackA(g), pack_b = PackB(g);
   const Index panel_count = (g.m + kMr - 1) / kMr;
   const Index block = inner_block(g.k);
+  const Index nc = pack_b ? std::min(kNc, g.n) : g.n;
   float* panels = pack ? scratch(static_cast<std::size_t>(panel_count * kMr * block), 1) : nullptr;
+  float* panels_b = pack_b ? scratch(static_cast<std::size_t>(nc * block), 2) : nullptr;
   for (Index pc = 0; pc < g.k; pc += block) {
     const Index kc = std::min(block, g.k - pc);
     if (pack) PackPanels(panels, g, pc, kc);
@@ -248,28 +282,39 @@ void RunGemm(const Gemm& g) {
     t.kc = kc;
     t.load_c = pc > 0 || g.accumulate;
     t.finish = pc + kc == g.k;
-    for (Index ic = 0; ic < g.m; ic += kMr) {
-      const Index rows = std::min(kMr, g.m - ic);
-      const Index mv = (rows + kLanes - 1) / kLanes;
-      t.last = rows - kLanes * (mv - 1);
-      if (pack) {
-        t.a = panels + (ic / kMr) * kMr * kc;
-        t.lda = kMr;
-      } else {
-        t.a = g.a + ic + pc * g.lda;
-        t.lda = g.lda;
-      }
-      t.bias = (t.finish && g.bias != nullptr) ? g.bias + ic : nullptr;
-      const auto& row = kTiles[static_cast<std::size_t>(mv - 1)];
-      for (Index jc = 0, nr = 0; jc < g.n; jc += nr) {
-        // Full 6-column tiles; a remainder of 1 or 2 columns is merged with the last full tile into two
-        // tiles of 3 or 4 (a 1- or 2-column tile loads its A vectors for only one or two multiply-adds each).
-        const Index left = g.n - jc;
-        nr = (left > kNr && left < kNr + 3) ? (left + 1) / 2 : std::min<Index>(kNr, left);
-        t.b = g.b + pc * g.rsb + jc * g.csb;
-        t.c = g.c + ic + jc * g.ldc;
-        t.mask = (t.finish && g.mask != nullptr) ? g.mask + ic + jc * g.ldmask : nullptr;
-        row[static_cast<std::size_t>(nr - 1)](g, t);
+    for (Index j0 = 0; j0 < g.n; j0 += nc) {
+      const Index j1 = std::min(g.n, j0 + nc);
+      if (pack_b) PackPanelsB(panels_b, g, pc, kc, j0, j1);
+      for (Index ic = 0; ic < g.m; ic += kMr) {
+        const Index rows = std::min(kMr, g.m - ic);
+        const Index mv = (rows + kLanes - 1) / kLanes;
+        t.last = rows - kLanes * (mv - 1);
+        if (pack) {
+          t.a = panels + (ic / kMr) * kMr * kc;
+          t.lda = kMr;
+        } else {
+          t.a = g.a + ic + pc * g.lda;
+          t.lda = g.lda;
+        }
+        t.bias = (t.finish && g.bias != nullptr) ? g.bias + ic : nullptr;
+        const auto& row = kTiles[static_cast<std::size_t>(mv - 1)];
+        const float* panel_b = panels_b;
+        for (Index jc = j0, nr = 0; jc < j1; jc += nr) {
+          nr = TileColumns(j1 - jc);
+          if (pack_b) {
+            t.b = panel_b;
+            t.rsb = nr;
+            t.csb = 1;
+            panel_b += nr * kc;
+          } else {
+            t.b = g.b + pc * g.rsb + jc * g.csb;
+            t.rsb = g.rsb;
+            t.csb = g.csb;
+          }
+          t.c = g.c + ic + jc * g.ldc;
+          t.mask = (t.finish && g.mask != nullptr) ? g.mask + ic + jc * g.ldmask : nullptr;
+          row[static_cast<std::size_t>(nr - 1)](g, t);
+        }
       }
     }
   }
@@ -306,7 +351,8 @@ void ThinDot(const float* wrow, Index k_total, const float* x, Index ldx, const 
   for (int i = 0; i < MI; ++i)
 #pragma GCC unroll 8
     for (int j = 0; j < NJ; ++j) {
-      float s = hn::GetLane(hn::SumOfLanes(d, acc[i][j])) + bias[i];
+      float s = hn::GetLane(hn::SumOfLanes(d, acc[i][j]));
+      if (bias != nullptr) s += bias[i];
       if (relu && s < 0.0f) s = 0.0f;
       y[i + j * ldy] = s;
     }

@@ -11,7 +11,7 @@ namespace qshape::kernels::simd {
 
 using Index = std::ptrdiff_t;
 
-// y = W x + b, then ReLU if relu.
+// y = W x + b (no b if b is null), then ReLU if relu.
 void dense_forward(float* y, Index ldy, const float* w, Index ldw, const float* x, Index ldx, const float* b,
                    Index out, Index in, Index batch, bool relu);
 

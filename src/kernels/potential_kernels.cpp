@@ -1,9 +1,8 @@
-// Fast potential kernels: the blocked explicit form on Eigen's float GEMM
-// (single-threaded, see EIGEN_DONT_PARALLELIZE in CMakeLists.txt) with
-// hand-vectorised weighted column sums, and the folded form as one
-// hand-vectorised pass over the query columns. The vectors are GCC vector
-// extensions of sixteen floats: the summation order is written out, the same
-// on every target, and the compiler maps it onto the widest registers there.
+// Fast potential kernels: the blocked explicit form on the dense layers' float product (mlp_simd.hpp, run at
+// the best Highway target) with hand-vectorised weighted column sums, and the folded form as one
+// hand-vectorised pass over the query columns. The vectors are GCC vector extensions of sixteen floats: the
+// summation order is written out, the same on every target, and the compiler maps it onto the widest
+// registers of the build's instruction set.
 #include <algorithm>
 #include <bit>
 #include <cmath>
@@ -12,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "mlp_simd.hpp"
 #include "qshape/kernels/potential_kernels.hpp"
 
 namespace qshape::kernels {
@@ -272,13 +272,13 @@ void fold_potential_weights(Eigen::Ref<Eigen::VectorXf> w, const Eigen::Ref<cons
 }
 
 void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
-                        const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings,
+                        const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings_t,
                         const Eigen::Ref<const Eigen::VectorXf>& values, PotentialScratch& scratch) {
-  check_potential_set("potential_explicit", unit_embeddings.cols(), values.size());
-  check_potential_queries("potential_explicit", phi.size(), queries.rows(), queries.cols(), unit_embeddings.rows());
+  check_potential_set("potential_explicit", unit_embeddings_t.rows(), values.size());
+  check_potential_queries("potential_explicit", phi.size(), queries.rows(), queries.cols(), unit_embeddings_t.cols());
   const Index d = queries.rows();
   const Index batch = queries.cols();
-  const Index set_size = unit_embeddings.cols();
+  const Index set_size = unit_embeddings_t.rows();
   if (batch == 0) return;
   // Narrow batches get taller Z blocks: fewer, larger GEMM calls in the same
   // similarity budget.
@@ -295,9 +295,10 @@ void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const 
     std::fill_n(sums, nb, 0.0);
     for (Index i0 = 0; i0 < set_size; i0 += z_block) {
       const Index nz = std::min(z_block, set_size - i0);
-      Eigen::Map<Eigen::MatrixXf> similarity(scratch.similarity.data(), nz, nb);  // nz x nb: cos(e_i, z_j)
-      similarity.noalias() = unit_embeddings.middleCols(i0, nz).transpose() * unit_queries;
-      add_weighted_column_sums(sums, similarity.data(), nz, values.data() + i0, nz, nb);
+      float* similarity = scratch.similarity.data();  // nz x nb: cos(e_i, z_j), rows i0 .. i0 + nz of E^T Zq
+      simd::dense_forward(similarity, nz, unit_embeddings_t.data() + i0, unit_embeddings_t.outerStride(),
+                          unit_queries.data(), d, nullptr, nz, d, nb, false);
+      add_weighted_column_sums(sums, similarity, nz, values.data() + i0, nz, nb);
     }
     for (Index j = 0; j < nb; ++j) phi[j0 + j] = static_cast<float>(sums[j] / static_cast<double>(set_size));
   }

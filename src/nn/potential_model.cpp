@@ -35,15 +35,16 @@ PotentialModel::PotentialModel(const Eigen::Ref<const Eigen::MatrixXf>& embeddin
   }
   check_finite(embeddings, "E");
   check_finite(values, "q");
-  unit_embeddings_.resize(embeddings.rows(), embeddings.cols());
-  kernels::normalize_columns(unit_embeddings_, embeddings);
+  Eigen::MatrixXf unit_embeddings(embeddings.rows(), embeddings.cols());
+  kernels::normalize_columns(unit_embeddings, embeddings);
+  unit_embeddings_t_ = unit_embeddings.transpose();
   values_ = values;
   weights_.resize(embeddings.rows());
   kernels::fold_potential_weights(weights_, embeddings, values);
 }
 
 void PotentialModel::explicit_form(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries) {
-  kernels::potential_explicit(phi, queries, unit_embeddings_, values_, scratch_);
+  kernels::potential_explicit(phi, queries, unit_embeddings_t_, values_, scratch_);
 }
 
 void PotentialModel::folded_form(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries) const {

@@ -43,12 +43,12 @@ void fold_potential_weights(Eigen::Ref<Eigen::VectorXf> w, const Eigen::Ref<cons
                             const Eigen::Ref<const Eigen::VectorXf>& values);
 
 // phi (B) = normalize_cols(Zq)^T (B x d) . unit_e (d x |Z|) . q (|Z|) / |Z|,
-// where unit_e = normalize_columns(E): blocks of kPotentialQueryBlock query
-// columns times blocks of Z, one float GEMM per block pair into
-// scratch.similarity, whose q-weighted column sums accumulate in double
-// (four products at a time summed in float first).
+// from unit_embeddings_t = unit_e^T (|Z| x d, row i the unit e_i; unit_e = normalize_columns(E)): blocks of
+// kPotentialQueryBlock query columns times blocks of Z, one float GEMM per block pair into
+// scratch.similarity (the dense layers' product), whose q-weighted column sums accumulate in double (four
+// products at a time summed in float first).
 void potential_explicit(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries,
-                        const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings,
+                        const Eigen::Ref<const Eigen::MatrixXf>& unit_embeddings_t,
                         const Eigen::Ref<const Eigen::VectorXf>& values, PotentialScratch& scratch);
 
 // phi (B): phi_j = <z_j, w> / ||z_j|| for the columns z_j of Zq (d x B), and 0

@@ -17,11 +17,12 @@ class PotentialModel {
   PotentialModel(const Eigen::Ref<const Eigen::MatrixXf>& embeddings, const Eigen::Ref<const Eigen::VectorXf>& values);
 
   // d, the embedding dimension.
-  Eigen::Index dim() const { return unit_embeddings_.rows(); }
+  Eigen::Index dim() const { return unit_embeddings_t_.cols(); }
   // |Z|, the number of stored pairs.
-  Eigen::Index size() const { return unit_embeddings_.cols(); }
-  // normalize_cols(E) (d x |Z|): unit columns, zero columns of E stay zero.
-  const Eigen::MatrixXf& unit_embeddings() const { return unit_embeddings_; }
+  Eigen::Index size() const { return unit_embeddings_t_.rows(); }
+  // normalize_cols(E)^T (|Z| x d): row i the unit e_i, zero for a zero column of E (the layout of the
+  // explicit form's product).
+  const Eigen::MatrixXf& unit_embeddings_t() const { return unit_embeddings_t_; }
   // q (|Z|).
   const Eigen::VectorXf& values() const { return values_; }
   // w (d) = normalize_cols(E) . q / |Z|, accumulated in double and rounded once.
@@ -37,9 +38,9 @@ class PotentialModel {
   void folded_form(Eigen::Ref<Eigen::VectorXf> phi, const Eigen::Ref<const Eigen::MatrixXf>& queries) const;
 
  private:
-  Eigen::MatrixXf unit_embeddings_;  // d x |Z|
-  Eigen::VectorXf values_;           // |Z|
-  Eigen::VectorXf weights_;          // d
+  Eigen::MatrixXf unit_embeddings_t_;  // |Z| x d
+  Eigen::VectorXf values_;             // |Z|
+  Eigen::VectorXf weights_;            // d
   PotentialScratch scratch_;
 };
 
