@@ -436,7 +436,8 @@ TEST(MlpKernels, FastMatchesReference) {
 // lengths (the tail of the unrolled inner loop), column counts with every
 // tail of the 6-column tile and of the thin kernels, and operands
 // that are blocks of larger matrices (leading dimension > rows); products of 512 rows and more pack both
-// operands, B in blocks of 1024 columns (513 x 37 at batch 1030, and the input gradient of 520 inputs).
+// operands, B in blocks of 1024 columns (513 x 37 at batch 1030, and the input gradient of 520 inputs);
+// an unpacked A (leading dimension a multiple of 16: 75 + 5, 139 + 5) copies its ragged last row tile alone.
 TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
   qshape::test::for_each_kernel_target([&](std::int64_t) {
     struct Shape {
@@ -445,7 +446,7 @@ TEST(MlpKernels, BlockedFastMatchesReferenceAtLargeAndOddSizes) {
     const std::vector<Shape> shapes = {{64, 64, 100}, {65, 129, 7},  {300, 400, 13}, {127, 3, 257},
                                        {4, 300, 11},  {2, 17, 130},  {1, 64, 101},   {81, 255, 6},
                                        {48, 1, 5},    {400, 300, 31}, {3, 256, 128},  {193, 6, 23},
-                                       {513, 37, 1030}, {7, 520, 19}};
+                                       {513, 37, 1030}, {7, 520, 19}, {75, 40, 5},  {139, 9, 13}};
     for (const auto& s : shapes) {
       SCOPED_TRACE(std::to_string(s.out) + " x " + std::to_string(s.in) + " batch " + std::to_string(s.batch));
       const Eigen::MatrixXf w_big = random_matrix<float>(s.out + 5, s.in + 2, 121);

@@ -221,15 +221,17 @@ constexpr std::array<std::array<TileFn, kNr>, kMv> TileTable(std::integer_sequen
 constexpr std::array<std::array<TileFn, kNr>, kMv> kTiles = TileTable(std::make_integer_sequence<int, kMv>{});
 
 // When lda is not a multiple of 16, each block of kc columns of A is first copied into aligned panels, column
-// by column, so that A is read in memory order: otherwise most column loads of the tiles straddle two cache
+// by column, so that A is read in memory order (PackPanels): otherwise most column loads of the tiles straddle two cache
 // lines (a 300-row weight matrix: 3 of every 4 columns at AVX-512), and the tiles that first touch a panel
 // wait on its scattered cache misses. The copy is reused by every column tile, so it pays from two tiles on.
 // A TD3 run at [400, 300] alone measured 10% faster for it (bench/README.md). Large products are packed
 // whatever lda is: a column stride of a multiple of 4 KiB (1024 floats) maps every column to the same L1
-// sets. A ragged last vector is packed too (zero-padded), so that the tiles read A in full vectors only.
-bool PackA(const Gemm& g) {
-  return ((g.lda % 16 != 0 || g.m >= kLargeRows) && g.n > kNr) || (g.m % kLanes != 0 && !g.a_padded);
-}
+// sets. Packed panels are zero-padded to whole vectors, so that the tiles read A in full vectors only.
+bool PackA(const Gemm& g) { return (g.lda % 16 != 0 || g.m >= kLargeRows) && g.n > kNr; }
+
+// Unpacked, a ragged last vector of rows is still copied (the last row tile alone, zero-padded): a full
+// vector read there would pass the end of A.
+bool PackLastTile(const Gemm& g) { return !PackA(g) && g.m % kLanes != 0 && !g.a_padded; }
 
 // Large products also copy each block of B (kc x up to kNc columns) into contiguous tile panels, read by
 // every row tile: their six column streams otherwise conflict in L1 as A's columns do. With both packed, the
@@ -253,31 +255,37 @@ void PackPanelsB(float* out, const Gemm& g, Index pc, Index kc, Index j0, Index 
   }
 }
 
-// panels[p * kMr * kc + k * kMr + r] = A(kMr p + r, pc + k) for rows < m, zeros in the rest of the last
-// vector (vectors past it in the last panel are not written, and its tiles do not read them).
-void PackPanels(float* panels, const Gemm& g, Index pc, Index kc) {
+// Rows [0, rows) of a column (rows <= kMr) into out as whole vectors, the last zero-padded.
+void PackRows(float* out, const float* col, Index rows) {
   const D d;
-  const Index full = g.m / kLanes, tail = g.m % kLanes;
+  const Index full = rows / kLanes, tail = rows % kLanes;
+  for (Index v = 0; v < full; ++v) hn::Store(hn::LoadU(d, col + kLanes * v), d, out + v * kLanes);
+  if (tail > 0) hn::Store(LoadFirst(d, col + kLanes * full, tail), d, out + full * kLanes);
+}
+
+// The row tiles from row ic0 on of A(:, pc .. pc + kc), column by column: panels[p * kMr * kc + k * kMr + r] =
+// A(ic0 + kMr p + r, pc + k) for rows < m, zeros in the rest of the last vector (vectors past it in the last
+// panel are not written, and its tiles do not read them).
+void PackPanels(float* panels, const Gemm& g, Index pc, Index kc, Index ic0) {
   for (Index k = 0; k < kc; ++k) {
     const float* col = g.a + (pc + k) * g.lda;
-    for (Index v = 0; v < full; ++v)
-      hn::Store(hn::LoadU(d, col + kLanes * v), d, panels + (v / kMv) * kMr * kc + k * kMr + (v % kMv) * kLanes);
-    if (tail > 0)
-      hn::Store(LoadFirst(d, col + kLanes * full, tail), d,
-                panels + (full / kMv) * kMr * kc + k * kMr + (full % kMv) * kLanes);
+    for (Index ic = ic0; ic < g.m; ic += kMr)
+      PackRows(panels + (ic - ic0) / kMr * kMr * kc + k * kMr, col + ic, std::min(kMr, g.m - ic));
   }
 }
 
 void RunGemm(const Gemm& g) {
-  const bool pack = PackA(g), pack_b = PackB(g);
-  const Index panel_count = (g.m + kMr - 1) / kMr;
+  const bool pack_b = PackB(g);
+  // Row tiles from first_packed on read A from panels: all of them, the last alone, or none.
+  const Index first_packed = PackA(g) ? 0 : PackLastTile(g) ? (g.m - 1) / kMr * kMr : g.m;
+  const Index panel_count = (g.m - first_packed + kMr - 1) / kMr;
   const Index block = inner_block(g.k);
   const Index nc = pack_b ? std::min(kNc, g.n) : g.n;
-  float* panels = pack ? scratch(static_cast<std::size_t>(panel_count * kMr * block), 1) : nullptr;
+  float* panels = panel_count > 0 ? scratch(static_cast<std::size_t>(panel_count * kMr * block), 1) : nullptr;
   float* panels_b = pack_b ? scratch(static_cast<std::size_t>(nc * block), 2) : nullptr;
   for (Index pc = 0; pc < g.k; pc += block) {
     const Index kc = std::min(block, g.k - pc);
-    if (pack) PackPanels(panels, g, pc, kc);
+    if (panel_count > 0) PackPanels(panels, g, pc, kc, first_packed);
     TileArgs t{};
     t.kc = kc;
     t.load_c = pc > 0 || g.accumulate;
@@ -289,8 +297,8 @@ void RunGemm(const Gemm& g) {
         const Index rows = std::min(kMr, g.m - ic);
         const Index mv = (rows + kLanes - 1) / kLanes;
         t.last = rows - kLanes * (mv - 1);
-        if (pack) {
-          t.a = panels + (ic / kMr) * kMr * kc;
+        if (ic >= first_packed) {
+          t.a = panels + (ic - first_packed) / kMr * kMr * kc;
           t.lda = kMr;
         } else {
           t.a = g.a + ic + pc * g.lda;
