@@ -235,7 +235,7 @@ bool PackLastTile(const Gemm& g) { return !PackA(g) && g.m % kLanes != 0 && !g.a
 
 // Large products also copy each block of B (kc x up to kNc columns) into contiguous tile panels, read by
 // every row tile: their six column streams otherwise conflict in L1 as A's columns do. With both packed, the
-// 1024^3 product went from 52-57% to 85-92% of the FMA peak at AVX2 and from 73% to 78-88% at AVX-512
+// 1024^3 product went from 53-56% to 87-92% of the FMA peak at AVX2 and from 74-84% to 82-84% at AVX-512
 // (bench/results/2026-12-18-2core-zen5-nn-large-products.json); below 512 rows packing B measured slower, its
 // copy read by too few row tiles.
 bool PackB(const Gemm& g) { return g.m >= kLargeRows && g.n > kNr; }
