@@ -220,13 +220,14 @@ constexpr std::array<std::array<TileFn, kNr>, kMv> TileTable(std::integer_sequen
 // kTiles[mv - 1][nr - 1] = Tile<mv, nr>.
 constexpr std::array<std::array<TileFn, kNr>, kMv> kTiles = TileTable(std::make_integer_sequence<int, kMv>{});
 
-// When lda is not a multiple of 16, each block of kc columns of A is first copied into aligned panels, column
-// by column, so that A is read in memory order (PackPanels): otherwise most column loads of the tiles straddle two cache
-// lines (a 300-row weight matrix: 3 of every 4 columns at AVX-512), and the tiles that first touch a panel
-// wait on its scattered cache misses. The copy is reused by every column tile, so it pays from two tiles on.
-// A TD3 run at [400, 300] alone measured 10% faster for it (bench/README.md). Large products are packed
-// whatever lda is: a column stride of a multiple of 4 KiB (1024 floats) maps every column to the same L1
-// sets. Packed panels are zero-padded to whole vectors, so that the tiles read A in full vectors only.
+// When lda is not a multiple of 16, each block of kc columns of A is first copied into aligned panels
+// (PackPanels), column by column, so that A is read in memory order: otherwise most column loads of the tiles
+// straddle two cache lines (a 300-row weight matrix: 3 of every 4 columns at AVX-512), and the tiles that
+// first touch a panel wait on its scattered cache misses. The copy is reused by every column tile, so it pays
+// from two tiles on. A TD3 run at [400, 300] alone measured 10% faster for it (bench/README.md). Large
+// products are packed whatever lda is: a column stride of a multiple of 4 KiB (1024 floats) maps every column
+// to the same L1 sets. Packed panels are zero-padded to whole vectors, so that the tiles read A in full
+// vectors only.
 bool PackA(const Gemm& g) { return (g.lda % 16 != 0 || g.m >= kLargeRows) && g.n > kNr; }
 
 // Unpacked, a ragged last vector of rows is still copied (the last row tile alone, zero-padded): a full
