@@ -4,10 +4,10 @@ project(qshape VERSION 0.1.0 LANGUAGES C CXX)
 option(QSHAPE_TESTS "Build the GoogleTest suite" ON)
 option(QSHAPE_BENCH "Build the Google Benchmark programs" ON)
 # Off, the binary runs on any machine of its architecture, and the Highway
-# kernels (environment steps, float dense layers) still pick the best code for
-# the CPU at run time; on, Eigen's own products (the explicit potential,
-# double precision) are compiled for this machine too, and the binary runs
-# only on CPUs like it.
+# kernels (environment steps, float dense layers, the explicit potential's
+# product) still pick the best code for the CPU at run time; on, Eigen's own
+# products (double precision) and the potential kernels' GCC vectors are
+# compiled for this machine too, and the binary runs only on CPUs like it.
 option(QSHAPE_NATIVE "Compile everything for this machine's instruction set (-march=native)" OFF)
 option(QSHAPE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(QSHAPE_MPI "qshape experiment spreads a grid over the ranks of an MPI launch" ON)
@@ -119,9 +119,9 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/core/data_dir.cpp PROPERTI
 
 # Precompiled headers, where ccache is not installed: CLI11 and GoogleTest
 # are parsed once per target instead of once per file (about 9% of a clean
-# build's compile time). Eigen
-# stays out: GCC 12's false AVX-512 -Wmaybe-uninitialized warnings come back,
-# as the pragmas of qshape/eigen.hpp do not survive precompilation.
+# build's compile time). Eigen stays out: GCC 12's false AVX-512
+# -Wmaybe-uninitialized warnings come back, as the pragmas of
+# qshape/eigen.hpp do not survive precompilation.
 set(QSHAPE_PCH_HEADERS <algorithm> <cmath> <cstdint> <stdexcept> <string> <vector>)
 # Not in a fuzzing build: it has neither CLI11 nor GoogleTest to precompile,
 # and clang's precompiled header holds the build directory's paths, so that
